@@ -18,7 +18,7 @@ import signal
 import sys
 
 from hil.errors import UserError
-from hil.process import add_runtime_arguments, nmea_address
+from hil.process import add_runtime_arguments, rehearsal_lead, nmea_address
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -57,7 +57,7 @@ def main(argv=None) -> int:
                                  can_profile=args.can_profile, source=args.source, address=args.address,
                                  gcs_url=args.gcs, log_path=args.log, stats_path=args.stats,
                                  profile_costs=args.profile_costs, fault_crash_at_s=args.fault_crash_at,
-        spin_polls=args.spin_polls, **({} if args.rt_spin_ms is None else {"rt_spin_s": args.rt_spin_ms / 1000.0}))
+        spin_polls=args.spin_polls, rehearse_s=rehearsal_lead(args), **({} if args.rt_spin_ms is None else {"rt_spin_s": args.rt_spin_ms / 1000.0}))
         if args.rt_priority:
             from hil.clock import set_realtime_priority
 

@@ -22,13 +22,23 @@ n-th marker and the n-th CAN heading frame are both in, so CAN and MAVLink canno
 clock is never read. In realtime/accelerated the tick time is the MAVLink stamp (``--source mavlink``)
 or this process's own paced clock (``--source nmea2000``).
 
+Realtime rehearsal (cache warming): on a virtual machine an idle process loses its code and data
+from the CPU caches within milliseconds, and the first run of a tick after 50 ms of idling is several
+times slower than the same tick run hot. So, shortly before the next heading is due (``--rehearse-ms``
+before it, default 2 ms), the service runs the tick's code once on the last tick's data with no
+effect: the heading frames decoded again, the control step on a copy of the autopilot (made in the
+idle time after the answer), the orders encoded and packed (`rehearse`). Nothing is sent, no counter
+or state of the real autopilot changes. ``--no-rehearse`` turns it off (the benchmark compares).
+
 SIGINT/SIGTERM: a final order (rudder midships, RPM held at the last order) on CAN and MAVLink, logs
 flushed, exit 0. Stdout: ``READY`` once the bus and link are open.
 """
 
 from __future__ import annotations
 
+import copy
 import csv
+import dataclasses
 import json
 import math
 import pathlib
@@ -38,7 +48,7 @@ import time
 from collections import Counter, deque
 from dataclasses import dataclass
 
-from hil.bus import open_bus
+from hil.bus import open_bus, rehearse_frame
 from hil.clock import IdleCollector, make_clock, wait_readable
 from hil.codecs import CodecError
 from hil.codecs import mavlink as mav
@@ -46,7 +56,7 @@ from hil.codecs import nmea2000 as n2k
 from hil.codecs.can import CanProfile
 from hil.errors import UserError
 from hil.geodesy import to_geodetic
-from hil.process import PhaseTimer
+from hil.process import PhaseTimer, spin_polls_for
 
 from autopilot.core import Autopilot, AutopilotConfig, Setpoints
 from autopilot.navigation import Measurements
@@ -71,8 +81,9 @@ class ServiceOptions:
     stats_path: str | None = None
     profile_costs: bool = False
     fault_crash_at_s: float | None = None
-    spin_polls: int = 0           # busy polls before blocking (hil.clock.wait_readable); helps only on an idle box
+    spin_polls: int | None = None  # lockstep busy polls before blocking; None = auto (hil.process.spin_polls_for)
     rt_spin_s: float = 0.002      # realtime: poll without sleeping this long either side of the next heading
+    rehearse_s: float | None = 0.002  # realtime: rehearse the tick this long before the next heading; None = never
 
 
 class Stop(Exception):
@@ -85,7 +96,7 @@ class AutopilotService:
         self.opt = options
         self.autopilot = Autopilot(config)
         self.clock = make_clock(options.mode, options.speed if options.mode == "accelerated" else None)
-        self.spin_polls = max(0, options.spin_polls)
+        self.spin_polls = spin_polls_for(options.spin_polls, self.clock.lockstep)
         self.period = config.control_period_s
         # latest sensor values
         self.lat = self.lon = None
@@ -106,6 +117,13 @@ class AutopilotService:
         self.costs = PhaseTimer(options.profile_costs)
         self.gc = IdleCollector()  # realtime only: garbage collected after the answer, not during a tick
         self._log_file = self._log = None
+        # realtime rehearsal (module doc): the frames that started the last tick, its measurements,
+        # a copy of the autopilot to step, and a socket-free MAVLink codec to pack with
+        self._tick_frames: dict = {}
+        self._tick_packet: bytes | None = None
+        self._last_meas: Measurements | None = None
+        self._shadow: Autopilot | None = None
+        self._rehearsal_codec = mav.MavlinkCodec(MAV_SYSTEM, mav.AUTOPILOT_COMPONENT)
 
     # ------------------------------------------------------------------ setup
     def open(self) -> None:
@@ -276,6 +294,8 @@ class AutopilotService:
             self.rpm = v["rpm"]
             self.can_rpm_seen = True
         if nmea:
+            if "heading" in v or "yaw_rate" in v:
+                self._tick_frames[decoded.message] = frame  # rehearsed before the next tick
             if v.get("lat") is not None and v.get("lon") is not None:
                 self.lat, self.lon, self._new_fix = v["lat"], v["lon"], True
             if "cog" in v or "sog" in v:
@@ -307,6 +327,8 @@ class AutopilotService:
         # Attitude: the heading reading, and the tick marker
         if use:
             self.heading, self.yaw_rate = value.heading_rad, value.yaw_rate_radps
+            if not self.clock.lockstep:
+                self._tick_packet = msg.get_msgbuf()  # rehearsed before the next tick
         if self.clock.lockstep:
             self.markers.append(int(msg.time_usec))
         elif use:
@@ -372,9 +394,51 @@ class AutopilotService:
         if not self.clock.lockstep:
             self.tick_s.append(time.perf_counter() - w0)
             self._last_tick_wall = w0
+            self._last_meas = meas
         self.last_setpoints = sp
         self.last_tick_t = t
         self.ticks += 1
+
+    # ------------------------------------------------------------------ rehearsal (realtime)
+    def prepare_rehearsal(self) -> None:
+        """In the idle time after an answer: the copy of the autopilot the next rehearsal steps (the
+        configuration is shared, not copied: it is read-only and is what the real step reads too)."""
+        if self.opt.rehearse_s is None or self._last_meas is None:
+            return
+        self._shadow = copy.deepcopy(self.autopilot, {id(self.config): self.config})
+
+    def rehearse(self) -> None:
+        """Run the next tick's code once on the last tick's data, with no effect (module doc): receive
+        path (bus unpacking, DBC decoding or MAVLink parsing of the frames that started the last tick),
+        the control step on the copy, the orders' encoding and packing. Failing here never stops the
+        service: the rehearsal is switched off and the reason printed once."""
+        shadow, self._shadow = self._shadow, None
+        if shadow is None or self._last_meas is None:
+            return
+        saved = self.profile.stats.copy()
+        try:
+            for frame in self._tick_frames.values():
+                rehearse_frame(self.bus, frame)
+                self.profile.decode_frame(frame)
+            if self._tick_packet is not None:
+                for msg in self._rehearsal_codec.parse(self._tick_packet):
+                    mav.parse_plant_message(msg)
+            meas = dataclasses.replace(self._last_meas, t=self._last_meas.t + self.period)
+            sp = shadow.step(meas)
+            address = self.claimer.address if self.claimer.claimed else self.opt.address
+            for frame in (self.profile.encode({"rudder_order": sp.rudder_order_rad}, address)
+                          + self.profile.encode({"rpm_order": sp.rpm_order}, address)):
+                rehearse_frame(self.bus, frame)
+            self._rehearsal_codec.pack(mav.hil_actuator_controls(
+                mav.ActuatorOrders(t=meas.t, rudder_order_rad=sp.rudder_order_rad, rpm_order=sp.rpm_order,
+                                   armed=True, lockstep=False), self.config.rudder_limit_rad, self.config.rpm_max))
+            self.stats["rehearsals"] += 1
+        except Exception as exc:  # an optimisation must not take the autopilot down
+            self.opt.rehearse_s = None
+            print(f"autopilot: rehearsal switched off ({type(exc).__name__}: {exc})", file=sys.stderr)
+        finally:
+            self.profile.stats.clear()
+            self.profile.stats.update(saved)
 
     def run(self) -> int:
         self.clock.start()
@@ -390,14 +454,21 @@ class AutopilotService:
             while True:
                 if self.gc.enabled and collected_after != self._last_tick_wall:
                     self.gc.collect()  # the answer is out: idle time until the next heading
+                    self.prepare_rehearsal()
                     collected_after = self._last_tick_wall
                 if spin > 0 and self._last_tick_wall is not None:
                     # realtime: the next heading is due one period after the last; sleep until just
                     # before it, then poll without sleeping (an idle virtual CPU wakes slowly)
                     now = time.perf_counter()
                     due = self._last_tick_wall + period_wall
-                    if now < due - spin:
-                        self.drain(min(1.0, due - spin - now))
+                    lead = spin
+                    if self._shadow is not None:
+                        if now >= due - self.opt.rehearse_s:
+                            self.rehearse()
+                            continue
+                        lead = max(spin, self.opt.rehearse_s)
+                    if now < due - lead:
+                        self.drain(min(1.0, due - lead - now))
                         continue
                     if now < due + spin:
                         self.drain(0.0)

@@ -85,6 +85,19 @@ class EchoFreeUdpMulticastBus(UdpMulticastBus):
                 del self._sent[old]
         self._multicast.send(data, timeout)
 
+    def rehearse(self, msg: can.Message) -> None:
+        """The code `send` and `recv` run for `msg`, without any I/O or change of state: the frame packed
+        as `send` packs it, looked up among our own frames and unpacked as `recv` unpacks it. Realtime
+        loops call it (through `rehearse_frame`) just before a frame is due, so that this code is in the
+        CPU caches when the frame comes (docs/bench.md, cache warming)."""
+        data = pack_message(can.Message(
+            timestamp=time.time(), arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
+            is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame,
+            dlc=msg.dlc, data=msg.data, is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch,
+            error_state_indicator=msg.error_state_indicator, channel=msg.channel))
+        self._sent.get(data)
+        unpack_message(data, replace={"timestamp": 0.0}, check=True)
+
     def _recv_internal(self, timeout):
         result = self._multicast.recv(timeout)
         if not result:
@@ -101,6 +114,15 @@ class EchoFreeUdpMulticastBus(UdpMulticastBus):
         except Exception:
             return None, False  # not a python-can datagram: ignore, as a CAN controller ignores noise
         return msg, False
+
+
+def rehearse_frame(bus: can.BusABC, msg: can.Message) -> None:
+    """Warm the CPU caches with the code the bus runs to send and receive `msg`, without sending it
+    (udp_multicast: python-can's packing and unpacking; other buses do that work in the kernel, so
+    this does nothing for them)."""
+    rehearse = getattr(bus, "rehearse", None)
+    if rehearse is not None:
+        rehearse(msg)
 
 
 def open_bus(spec: str) -> can.BusABC:

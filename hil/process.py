@@ -5,6 +5,7 @@ addresses, timing and fault injection. Imports neither program."""
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from collections import Counter
 
@@ -40,15 +41,69 @@ def nmea_address(text: str) -> int:
     return value
 
 
+LOCKSTEP_SPIN_POLLS = 3000  # about 1-3 ms of polling: longer than one lockstep exchange (docs/bench.md)
+
+
+def spin_polls_arg(text: str) -> int | None:
+    """argparse type of --spin-polls: a count 0..10**6, or ``auto`` (None)."""
+    if text.strip().lower() == "auto":
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a poll count 0..1000000 or 'auto' expected, got {text!r}") from None
+    if not 0 <= value <= 1_000_000:
+        raise argparse.ArgumentTypeError(f"a poll count 0..1000000 or 'auto' expected, got {text}")
+    return value
+
+
+def spin_polls_for(requested: int | None, lockstep: bool, cpus: int | None = None) -> int:
+    """The busy polls a program makes before each blocking wait (`hil.clock.wait_readable`).
+
+    Only lockstep spins: there the other program answers within a fraction of a millisecond, and a
+    receiver that is still polling spares the sender the wake-up of a sleeping peer (an inter-processor
+    interrupt on a virtual machine, 30-150 us per datagram). ``None`` (auto) spins only with two or
+    more CPUs, where each program has one to spin on; on one CPU a spinning receiver would only delay
+    the sender it waits for. Realtime never spins here: its waits are timed to the wall clock and have
+    their own polling window (``--rt-spin-ms``)."""
+    if not lockstep:
+        return 0
+    if requested is not None:
+        return max(0, requested)
+    cpus = os.cpu_count() if cpus is None else cpus
+    return LOCKSTEP_SPIN_POLLS if (cpus or 1) >= 2 else 0
+
+
 def add_runtime_arguments(p: argparse.ArgumentParser) -> None:
     """The timing, profiling and fault-injection flags both programs take."""
     p.add_argument("--profile-costs", action="store_true", help="measure per-phase costs (benchmark)")
-    p.add_argument("--spin-polls", type=int, default=0, metavar="N",
-                   help="non-blocking polls before each blocking wait (default 0; may help on an idle machine)")
+    p.add_argument("--spin-polls", type=spin_polls_arg, default=None, metavar="N|auto",
+                   help="lockstep: non-blocking polls before each blocking wait (default auto: "
+                        f"{LOCKSTEP_SPIN_POLLS} with 2 or more CPUs, 0 on one; 0 = always block at once)")
     p.add_argument("--rt-spin-ms", type=float, default=None, metavar="MS",
                    help="realtime: poll without sleeping for MS around the expected next message "
                         "(default 3 for the plant, 2 for the autopilot; 0 = always sleep)")
+    p.add_argument("--rehearse-ms", type=_lead_ms, default=2.0, metavar="MS",
+                   help="realtime: run the next tick's code once on the last tick's data MS before it is "
+                        "due, with no effect, to have it in the CPU caches (default 2)")
+    p.add_argument("--no-rehearse", action="store_true", help="realtime: no rehearsal (cache warming)")
     p.add_argument("--rt-priority", type=int, default=0, metavar="N",
                    help="run SCHED_FIFO at priority N (1-99) for low latency in realtime; 0 = normal (default)")
     p.add_argument("--fault-crash-at", type=float, default=None, metavar="T",
                    help="fault injection: crash at simulated time T (bench tests)")
+
+
+def rehearsal_lead(args: argparse.Namespace) -> float | None:
+    """Seconds before a tick to rehearse it (``--rehearse-ms``), None with ``--no-rehearse``."""
+    return None if args.no_rehearse else args.rehearse_ms / 1000.0
+
+
+def _lead_ms(text: str) -> float:
+    """argparse type of --rehearse-ms: milliseconds, more than 0 and under 1000."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"milliseconds expected, got {text!r}") from None
+    if not 0 < value < 1000:
+        raise argparse.ArgumentTypeError(f"more than 0 and under 1000 ms expected, got {text}")
+    return value

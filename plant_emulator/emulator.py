@@ -28,6 +28,12 @@ Clock modes (`hil.clock`), one loop:
   HIL_ACTUATOR_CONTROLS for that tick received and parsed, which the autopilot sends after its CAN
   orders) and control-period jitter (spacing of the received HIL_ACTUATOR_CONTROLS).
 
+Realtime rehearsal (cache warming, as in the autopilot: docs/bench.md): ``--rehearse-ms`` (default
+2 ms) before each instant the plant runs, once and with no effect, the code of what comes next: the
+heading frames' packing by the bus, and the receive path of the answer (the last answer's CAN order
+frames unpacked and decoded, its HIL_ACTUATOR_CONTROLS parsed by a socket-free codec). Nothing is
+sent; no counter changes. ``--no-rehearse`` turns it off.
+
 It records, per control tick before the orders are applied (as the in-process loop does), a states.csv
 row via `hil.records`: the true state, the orders as received, XTE and waypoint index as the autopilot
 reported them (NAV_CONTROLLER_OUTPUT, MISSION_CURRENT). It logs every CAN frame it sends and receives
@@ -51,7 +57,7 @@ from dataclasses import dataclass
 
 import can
 
-from hil.bus import open_bus
+from hil.bus import open_bus, rehearse_frame
 from hil.clock import IdleCollector, make_clock, wait_readable, period_jitter, timing_summary
 from hil.codecs import CodecError
 from hil.codecs import mavlink as mav
@@ -59,7 +65,7 @@ from hil.codecs import nmea2000 as n2k
 from hil.codecs.can import CanProfile
 from hil.errors import UserError
 from hil.geodesy import to_geodetic
-from hil.process import PhaseTimer
+from hil.process import PhaseTimer, spin_polls_for
 from hil.logs import CandumpWriter, TlogWriter
 from hil.records import write_states_csv
 from hil.scenario import Scenario
@@ -96,8 +102,9 @@ class EmulatorOptions:
     autopilot_address: int = AUTOPILOT_ADDRESS
     profile_costs: bool = False
     fault_crash_at_s: float | None = None
-    spin_polls: int = 0           # busy polls before blocking (hil.clock.wait_readable); helps only on an idle box
+    spin_polls: int | None = None  # lockstep busy polls before blocking; None = auto (hil.process.spin_polls_for)
     rt_spin_s: float = 0.003      # realtime: poll without sleeping this long after a tick, for its answer
+    rehearse_s: float | None = 0.002  # realtime: rehearse this long before each instant; None = never
 
 
 def environment_of(scenario: Scenario) -> Environment:
@@ -131,7 +138,7 @@ class PlantEmulator:
         self.sensors = SensorSuite(sensor_config(scenario.sensors, self.dt, scenario.control_period_s, scenario.path))
         self.sim = Simulator(self.ship, env=environment_of(scenario), dt=self.dt, state=initial_state_of(scenario, self.ship))
         self.clock = make_clock(options.mode, options.speed if options.mode == "accelerated" else None)
-        self.spin_polls = max(0, options.spin_polls)
+        self.spin_polls = spin_polls_for(options.spin_polls, self.clock.lockstep)
         self.rudder_limit = self.ship.rudder_limit
         self.rpm_max = self.ship.n_max * 60.0
         st = self.sim.state
@@ -162,6 +169,10 @@ class PlantEmulator:
         self._last_gnss = ((0.0, 0.0), {"vn_mps": 0.0, "ve_mps": 0.0})
         self.ticks_done = 0
         self.rows: list[dict] = []
+        # realtime rehearsal (module doc): the last answer's frames and packet, a socket-free codec
+        self._answer_frames: dict = {}
+        self._answer_packet: bytes | None = None
+        self._rehearsal_codec = mav.MavlinkCodec(MAV_SYSTEM, mav.PLANT_COMPONENT)
 
     # ------------------------------------------------------------------ setup
     def open(self) -> None:
@@ -308,6 +319,7 @@ class PlantEmulator:
             self.last_answer_usec = int(msg.time_usec)
             if not self.clock.lockstep:
                 wall = time.perf_counter()
+                self._answer_packet = msg.get_msgbuf()
                 self._answer_due_until = None
                 self._answer_in = True
                 self.answer_walls.append(wall)
@@ -337,6 +349,8 @@ class PlantEmulator:
         if decoded is None:
             return
         v = decoded.values
+        if not self.clock.lockstep:
+            self._answer_frames[decoded.message] = frame  # rehearsed before the next instant
         if "rpm_order" in v:  # TSC1 in the shipped profiles: the last CAN frame of an answer
             if v.get("rpm_order") is not None:
                 self.can_rpm_order = v["rpm_order"]
@@ -467,8 +481,17 @@ class PlantEmulator:
                     self.costs.lap("model")
                     prepared = self._prepare(step)
                     self.flush_log()
-                # spin (polling the sockets) to the instant: no sleep whose wake-up would be late
-                while clock.seconds_until(t) > 0:
+                # spin (polling the sockets) to the instant: no sleep whose wake-up would be late;
+                # the rehearsal of what comes next on the way
+                rehearsed = opt.rehearse_s is None
+                while True:
+                    left = clock.seconds_until(t)
+                    if left <= 0:
+                        break
+                    if not rehearsed and left <= opt.rehearse_s:
+                        self.rehearse(prepared[2][0])
+                        rehearsed = True
+                        continue
                     self.drain(0.0)
                 self.costs.lap("wait")
             state = sim.state
@@ -519,6 +542,29 @@ class PlantEmulator:
         self.finish(step)
         print("DONE", flush=True)
         return 0
+
+    def rehearse(self, heading_frames: list) -> None:
+        """Run the code of the next instant and its answer once, with no effect (module doc): the
+        heading frames through the bus's packing, the last answer's CAN frames through unpacking and
+        the DBC, its HIL_ACTUATOR_CONTROLS through MAVLink parsing. A failure switches the rehearsal
+        off (said once on stderr); it never stops the plant."""
+        saved = self.profile.stats.copy()
+        try:
+            for frame in heading_frames:
+                rehearse_frame(self.bus, frame)
+            for frame in self._answer_frames.values():
+                rehearse_frame(self.bus, frame)
+                self.profile.decode_frame(frame, sources=(self.opt.autopilot_address,))
+            if self._answer_packet is not None:
+                for msg in self._rehearsal_codec.parse(self._answer_packet):
+                    mav.parse_hil_actuator_controls(msg, self.rudder_limit, self.rpm_max)
+            self.stats["rehearsals"] += 1
+        except Exception as exc:  # an optimisation must not take the plant down
+            self.opt.rehearse_s = None
+            print(f"plant-emulator: rehearsal switched off ({type(exc).__name__}: {exc})", file=sys.stderr)
+        finally:
+            self.profile.stats.clear()
+            self.profile.stats.update(saved)
 
     def _prepare(self, step: int) -> tuple:
         """The sensor readings due at `step` (the state now in `sim`) and their encoded frames."""

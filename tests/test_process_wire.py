@@ -178,6 +178,12 @@ def test_realtime_smoke_orders_flow_and_states_advance(tmp_path):
     assert metrics["mode"] == "realtime"
     for key in ("latency_p50_ms", "latency_p99_ms", "jitter_p50_ms", "jitter_p99_ms"):
         assert metrics[key] is not None and metrics[key] >= 0
+    # both programs rehearsed (cache warming) before most ticks, without a word on stderr
+    for name in ("plant_stats.json", "autopilot_stats.json"):
+        stats = json.loads((tmp_path / "rt" / name).read_text())
+        assert stats.get("rehearsals", 0) >= 25, (name, stats.get("rehearsals"))
+    for name in ("plant-emulator.stderr", "autopilot.stderr"):
+        assert "rehearsal switched off" not in (tmp_path / "rt" / name).read_text()
 
 
 def test_lockstep_with_mavlink_sensors_and_orders_also_equals_the_in_process_run(lockstep_runs, tmp_path):
