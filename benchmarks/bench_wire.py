@@ -1,5 +1,5 @@
 """Benchmark of the two-process bench (not a test): `python -m benchmarks wire` or
-`python -m benchmarks.bench_wire [--duration 60] [--skip-lockstep] [--skip-realtime]`.
+`python -m benchmarks.bench_wire [--duration 60] [--skip-lockstep] [--skip-realtime] [--no-compare]`.
 
 1. Lockstep over the wire on the seed route (scenarios/seed_route.toml, about 20 simulated minutes at
    dt 0.1 s, 10 Hz control): simulated time / wall time, with the wall time of the stepping loop alone
@@ -11,6 +11,10 @@
    back) and control-period jitter p50/p99 (|period - 50 ms| of the setpoints arriving at the plant),
    beside the raw loopback UDP round trip between two processes measured in the same run. Both
    programs run SCHED_FIFO (``--rt-priority``, default 20; 0 for normal scheduling) when allowed.
+
+3. Unless ``--no-compare``: each mode run a second time without its speed-up (lockstep with
+   ``--spin-polls 0``, realtime with ``--no-rehearse``), and a table of both, so what the defaults buy
+   is measured on the same machine in the same minutes (docs/bench.md, Benchmark).
 
 The figures depend on the machine and on what else runs on it; the table says the load average.
 """
@@ -85,33 +89,38 @@ def per_tick(stats_path: pathlib.Path) -> tuple[dict, int]:
     return {k: v / n / 1000.0 for k, v in st.get("cost_ns", {}).items()}, n
 
 
-def lockstep_bench(out: pathlib.Path) -> None:
+def lockstep_bench(out: pathlib.Path, extra: list[str], detail: bool) -> dict:
+    """One lockstep run of the seed route with `extra` flags for both programs; prints the split if `detail`."""
     from hil.runner import run_over_wire
     from hil.scenario import load_scenario
 
     scenario = load_scenario(SEED)
+    flags = ["--profile-costs"] + extra
     wall0 = time.perf_counter()
     metrics = run_over_wire(scenario, SEED, mode="lockstep", speed=1.0, out_dir=out, progress=False,
-                            child_args={"plant-emulator": ["--profile-costs"], "autopilot": ["--profile-costs"]})
+                            child_args={"plant-emulator": flags, "autopilot": flags})
     wall = time.perf_counter() - wall0
     plant, ticks = per_tick(out / "plant_stats.json")
     pilot, _ = per_tick(out / "autopilot_stats.json")
     loop_wall = sum(plant.values()) * ticks / 1e6
     sim = metrics["duration_s"]
-    print(f"lockstep, seed route over the wire: {sim:.0f} s simulated, {ticks} ticks "
-          f"(dt {scenario.dt_s} s, {scenario.control_rate_hz:g} Hz), reached={metrics['reached']}, "
-          f"lockstep time-outs {metrics['lockstep_timeouts']}")
-    print(f"  stepping loop: {loop_wall:7.2f} s wall -> {sim / loop_wall:6.1f} x real time "
-          f"({loop_wall / ticks * 1e6:.0f} us per tick)")
-    print(f"  whole run    : {wall:7.2f} s wall -> {sim / wall:6.1f} x real time (with start-up, logs, report)")
-    phases = ["encode", "send", "receive", "decode", "control", "model", "sensors", "log", "other"]
-    print(f"  {'per tick (us)':<16}" + "".join(f"{p:>9}" for p in phases) + f"{'sum':>9}")
-    for name, costs in (("plant-emulator", plant), ("autopilot", pilot)):
-        print(f"  {name:<16}" + "".join(f"{costs.get(p, 0.0):9.1f}" for p in phases) + f"{sum(costs.values()):9.1f}")
-    print("  (receive = waiting in select for the other process plus the recv calls; the two rows overlap in time)")
+    if detail:
+        print(f"lockstep, seed route over the wire: {sim:.0f} s simulated, {ticks} ticks "
+              f"(dt {scenario.dt_s} s, {scenario.control_rate_hz:g} Hz), reached={metrics['reached']}, "
+              f"lockstep time-outs {metrics['lockstep_timeouts']}, flags: {' '.join(extra) or 'defaults'}")
+        print(f"  stepping loop: {loop_wall:7.2f} s wall -> {sim / loop_wall:6.1f} x real time "
+              f"({loop_wall / ticks * 1e6:.0f} us per tick)")
+        print(f"  whole run    : {wall:7.2f} s wall -> {sim / wall:6.1f} x real time (with start-up, logs, report)")
+        phases = ["encode", "send", "receive", "decode", "control", "model", "sensors", "log", "other"]
+        print(f"  {'per tick (us)':<16}" + "".join(f"{p:>9}" for p in phases) + f"{'sum':>9}")
+        for name, costs in (("plant-emulator", plant), ("autopilot", pilot)):
+            print(f"  {name:<16}" + "".join(f"{costs.get(p, 0.0):9.1f}" for p in phases) + f"{sum(costs.values()):9.1f}")
+        print("  (receive = waiting in select for the other process plus the recv calls; the two rows overlap in time)")
+    return {"loop_x": sim / loop_wall, "whole_x": sim / wall, "tick_us": loop_wall / ticks * 1e6}
 
 
-def realtime_bench(out: pathlib.Path, duration: float, rt_priority: int) -> None:
+def realtime_bench(out: pathlib.Path, duration: float, rt_priority: int, extra: list[str], detail: bool) -> dict:
+    """One realtime 20 Hz run with `extra` flags for both programs; prints the table if `detail`."""
     from hil.clock import timing_summary
     from hil.runner import run_over_wire
     from hil.scenario import load_scenario
@@ -119,20 +128,24 @@ def realtime_bench(out: pathlib.Path, duration: float, rt_priority: int) -> None
     path = out.parent / "seed_route_rt20.toml"
     path.write_text(variant(SEED.read_text(), dt_s=0.05, control_rate_hz=20.0, duration_s=float(duration)))
     rtt = timing_summary(udp_round_trip())
-    prio = ["--rt-priority", str(rt_priority)] if rt_priority else []
+    flags = (["--rt-priority", str(rt_priority)] if rt_priority else []) + extra
     metrics = run_over_wire(load_scenario(path), path, mode="realtime", speed=1.0, out_dir=out, progress=False,
-                            child_args={"plant-emulator": prio, "autopilot": prio})
+                            child_args={"plant-emulator": flags, "autopilot": flags})
     sched = (out / "plant-emulator.stderr").read_text().splitlines()
     sched = next((line.split(": ", 1)[1] for line in sched if "SCHED" in line or "scheduling" in line), "normal scheduling")
     rtt_after = timing_summary(udp_round_trip())
-    print(f"realtime, 20 Hz control over {duration:g} s (seed route, dt 0.05 s), both programs: {sched}")
-    print(f"  {'figure':<38}{'p50 ms':>9}{'p99 ms':>9}{'max ms':>9}")
-    print(f"  {'sensor-to-setpoint latency':<38}{metrics['latency_p50_ms']:9.3f}{metrics['latency_p99_ms']:9.3f}"
-          f"{metrics['latency_max_ms']:9.3f}")
-    print(f"  {'control-period jitter |T - 50 ms|':<38}{metrics['jitter_p50_ms']:9.3f}{metrics['jitter_p99_ms']:9.3f}"
-          f"{metrics['jitter_max_ms']:9.3f}")
-    print(f"  {'raw loopback UDP round trip (before)':<38}{rtt.p50_ms:9.3f}{rtt.p99_ms:9.3f}{rtt.max_ms:9.3f}")
-    print(f"  {'raw loopback UDP round trip (after)':<38}{rtt_after.p50_ms:9.3f}{rtt_after.p99_ms:9.3f}{rtt_after.max_ms:9.3f}")
+    if detail:
+        print(f"realtime, 20 Hz control over {duration:g} s (seed route, dt 0.05 s), both programs: {sched}, "
+              f"flags: {' '.join(extra) or 'defaults'}")
+        print(f"  {'figure':<38}{'p50 ms':>9}{'p99 ms':>9}{'max ms':>9}")
+        print(f"  {'sensor-to-setpoint latency':<38}{metrics['latency_p50_ms']:9.3f}{metrics['latency_p99_ms']:9.3f}"
+              f"{metrics['latency_max_ms']:9.3f}")
+        print(f"  {'control-period jitter |T - 50 ms|':<38}{metrics['jitter_p50_ms']:9.3f}"
+              f"{metrics['jitter_p99_ms']:9.3f}{metrics['jitter_max_ms']:9.3f}")
+        print(f"  {'raw loopback UDP round trip (before)':<38}{rtt.p50_ms:9.3f}{rtt.p99_ms:9.3f}{rtt.max_ms:9.3f}")
+        print(f"  {'raw loopback UDP round trip (after)':<38}{rtt_after.p50_ms:9.3f}{rtt_after.p99_ms:9.3f}"
+              f"{rtt_after.max_ms:9.3f}")
+    return {k: metrics[k] for k in ("latency_p50_ms", "latency_p99_ms", "jitter_p50_ms", "jitter_p99_ms")}
 
 
 def main(argv=None) -> int:
@@ -142,16 +155,35 @@ def main(argv=None) -> int:
                    help="SCHED_FIFO priority of both programs in the realtime run (0: normal scheduling)")
     p.add_argument("--skip-lockstep", action="store_true")
     p.add_argument("--skip-realtime", action="store_true")
+    p.add_argument("--no-compare", dest="compare", action="store_false",
+                   help="skip the second runs without the speed-ups (lockstep --spin-polls 0, realtime --no-rehearse)")
     p.add_argument("--out", default=None, help="keep the run directories here (default: a temporary directory)")
     args = p.parse_args(argv if argv is not None else [])
     print(f"load average before: {', '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
     with tempfile.TemporaryDirectory(prefix="bench_wire_") as tmp:
         base = pathlib.Path(args.out) if args.out else pathlib.Path(tmp)
         base.mkdir(parents=True, exist_ok=True)
+        rows = []
         if not args.skip_lockstep:
-            lockstep_bench(base / "lockstep")
+            on = lockstep_bench(base / "lockstep", [], detail=True)
+            if args.compare:
+                off = lockstep_bench(base / "lockstep-nospin", ["--spin-polls", "0"], detail=False)
+                rows.append(("lockstep loop x real time", "spin polls auto / 0", on["loop_x"], off["loop_x"]))
+                rows.append(("lockstep whole run x real time", "spin polls auto / 0", on["whole_x"], off["whole_x"]))
         if not args.skip_realtime:
-            realtime_bench(base / "realtime", args.duration, args.rt_priority)
+            on = realtime_bench(base / "realtime", args.duration, args.rt_priority, [], detail=True)
+            if args.compare:
+                off = realtime_bench(base / "realtime-norehearse", args.duration, args.rt_priority,
+                                     ["--no-rehearse"], detail=False)
+                for key, label in (("latency_p50_ms", "latency p50 ms"), ("latency_p99_ms", "latency p99 ms"),
+                                   ("jitter_p50_ms", "jitter p50 ms"), ("jitter_p99_ms", "jitter p99 ms")):
+                    rows.append((label, "rehearsal on / off", on[key], off[key]))
+        if rows:
+            print("what the defaults buy (same machine, run one after the other):")
+            print(f"  {'figure':<32}{'compared':<22}{'default':>9}{'without':>9}")
+            for label, what, a, b in rows:
+                print(f"  {label:<32}{what:<22}{a:9.3f}{b:9.3f}" if "ms" in label else
+                      f"  {label:<32}{what:<22}{a:9.1f}{b:9.1f}")
     print(f"load average after: {', '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 
