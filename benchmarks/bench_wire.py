@@ -159,6 +159,16 @@ def main(argv=None) -> int:
                    help="skip the second runs without the speed-ups (lockstep --spin-polls 0, realtime --no-rehearse)")
     p.add_argument("--out", default=None, help="keep the run directories here (default: a temporary directory)")
     args = p.parse_args(argv if argv is not None else [])
+    from hil.errors import UserError
+
+    try:
+        return run(args)
+    except UserError as exc:  # a child that died, a port in use: the bench's message, no traceback
+        print(f"bench_wire: {exc}", file=sys.stderr)
+        return 2
+
+
+def run(args: argparse.Namespace) -> int:
     print(f"load average before: {', '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
     with tempfile.TemporaryDirectory(prefix="bench_wire_") as tmp:
         base = pathlib.Path(args.out) if args.out else pathlib.Path(tmp)
