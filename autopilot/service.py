@@ -56,7 +56,7 @@ from hil.codecs import nmea2000 as n2k
 from hil.codecs.can import CanProfile
 from hil.errors import UserError
 from hil.geodesy import to_geodetic
-from hil.process import PhaseTimer, spin_polls_for
+from hil.process import PhaseTimer, rehearsal, spin_polls_for
 
 from autopilot.core import Autopilot, AutopilotConfig, Setpoints
 from autopilot.navigation import Measurements
@@ -415,8 +415,7 @@ class AutopilotService:
         shadow, self._shadow = self._shadow, None
         if shadow is None or self._last_meas is None:
             return
-        saved = self.profile.stats.copy()
-        try:
+        with rehearsal("autopilot", self.opt, self.profile, self.stats):
             for frame in self._tick_frames.values():
                 rehearse_frame(self.bus, frame)
                 self.profile.decode_frame(frame)
@@ -432,13 +431,6 @@ class AutopilotService:
             self._rehearsal_codec.pack(mav.hil_actuator_controls(
                 mav.ActuatorOrders(t=meas.t, rudder_order_rad=sp.rudder_order_rad, rpm_order=sp.rpm_order,
                                    armed=True, lockstep=False), self.config.rudder_limit_rad, self.config.rpm_max))
-            self.stats["rehearsals"] += 1
-        except Exception as exc:  # an optimisation must not take the autopilot down
-            self.opt.rehearse_s = None
-            print(f"autopilot: rehearsal switched off ({type(exc).__name__}: {exc})", file=sys.stderr)
-        finally:
-            self.profile.stats.clear()
-            self.profile.stats.update(saved)
 
     def run(self) -> int:
         self.clock.start()

@@ -1,11 +1,13 @@
 """What the two programs (`autopilot`, `plant-emulator`) share as processes, beyond codecs and the
-clock: the per-phase cost timer the wire benchmark reads, and the command-line flags both take for
-addresses, timing and fault injection. Imports neither program."""
+clock: the per-phase cost timer the wire benchmark reads, the guard of a realtime rehearsal, and the
+command-line flags both take for addresses, timing and fault injection. Imports neither program."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import sys
 import time
 from collections import Counter
 
@@ -28,6 +30,24 @@ class PhaseTimer:
             now = time.perf_counter_ns()
             self.ns[phase] += now - self._t
             self._t = now
+
+
+@contextlib.contextmanager
+def rehearsal(program: str, options, profile, stats: Counter):
+    """The guard around one realtime rehearsal (cache warming; docs/bench.md): the CAN profile's decode
+    statistics are put back as they were, ``stats["rehearsals"]`` counts the rehearsals that ran
+    through, and a failure inside switches the rehearsal off (``options.rehearse_s = None``) with one
+    line on stderr instead of stopping the program: an optimisation must not take it down."""
+    saved = profile.stats.copy()
+    try:
+        yield
+        stats["rehearsals"] += 1
+    except Exception as exc:
+        options.rehearse_s = None
+        print(f"{program}: rehearsal switched off ({type(exc).__name__}: {exc})", file=sys.stderr)
+    finally:
+        profile.stats.clear()
+        profile.stats.update(saved)
 
 
 def nmea_address(text: str) -> int:

@@ -65,7 +65,7 @@ from hil.codecs import nmea2000 as n2k
 from hil.codecs.can import CanProfile
 from hil.errors import UserError
 from hil.geodesy import to_geodetic
-from hil.process import PhaseTimer, spin_polls_for
+from hil.process import PhaseTimer, rehearsal, spin_polls_for
 from hil.logs import CandumpWriter, TlogWriter
 from hil.records import write_states_csv
 from hil.scenario import Scenario
@@ -548,8 +548,7 @@ class PlantEmulator:
         heading frames through the bus's packing, the last answer's CAN frames through unpacking and
         the DBC, its HIL_ACTUATOR_CONTROLS through MAVLink parsing. A failure switches the rehearsal
         off (said once on stderr); it never stops the plant."""
-        saved = self.profile.stats.copy()
-        try:
+        with rehearsal("plant-emulator", self.opt, self.profile, self.stats):
             for frame in heading_frames:
                 rehearse_frame(self.bus, frame)
             for frame in self._answer_frames.values():
@@ -558,13 +557,6 @@ class PlantEmulator:
             if self._answer_packet is not None:
                 for msg in self._rehearsal_codec.parse(self._answer_packet):
                     mav.parse_hil_actuator_controls(msg, self.rudder_limit, self.rpm_max)
-            self.stats["rehearsals"] += 1
-        except Exception as exc:  # an optimisation must not take the plant down
-            self.opt.rehearse_s = None
-            print(f"plant-emulator: rehearsal switched off ({type(exc).__name__}: {exc})", file=sys.stderr)
-        finally:
-            self.profile.stats.clear()
-            self.profile.stats.update(saved)
 
     def _prepare(self, step: int) -> tuple:
         """The sensor readings due at `step` (the state now in `sim`) and their encoded frames."""
