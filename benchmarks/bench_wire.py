@@ -9,7 +9,8 @@
 2. Realtime at 20 Hz (seed route with dt 0.05 s, 20 Hz control) for ``--duration`` seconds:
    sensor-to-setpoint latency p50/p99 (plant publishes the tick -> the HIL_ACTUATOR_CONTROLS for it is
    back) and control-period jitter p50/p99 (|period - 50 ms| of the setpoints arriving at the plant),
-   beside the raw loopback UDP round trip between two processes measured in the same run. Both
+   beside the raw loopback UDP round trip between two processes measured in the same run, and how late
+   the plant itself sent its ticks (a late tick is the machine's stall, not the wire's). Both
    programs run SCHED_FIFO (``--rt-priority``, default 20; 0 for normal scheduling) when allowed.
 
 3. Unless ``--no-compare``: each mode run a second time without its speed-up (lockstep with
@@ -142,6 +143,9 @@ def realtime_bench(out: pathlib.Path, duration: float, rt_priority: int, extra: 
               f"{metrics['latency_max_ms']:9.3f}")
         print(f"  {'control-period jitter |T - 50 ms|':<38}{metrics['jitter_p50_ms']:9.3f}"
               f"{metrics['jitter_p99_ms']:9.3f}{metrics['jitter_max_ms']:9.3f}")
+        plant = json.loads((out / "plant_stats.json").read_text())
+        print(f"  {'plant tick lateness (its own pacing)':<38}{plant['tick_late_p50_ms']:9.3f}"
+              f"{plant['tick_late_p99_ms']:9.3f}{plant['tick_late_max_ms']:9.3f}")
         print(f"  {'raw loopback UDP round trip (before)':<38}{rtt.p50_ms:9.3f}{rtt.p99_ms:9.3f}{rtt.max_ms:9.3f}")
         print(f"  {'raw loopback UDP round trip (after)':<38}{rtt_after.p50_ms:9.3f}{rtt_after.p99_ms:9.3f}"
               f"{rtt_after.max_ms:9.3f}")
