@@ -68,14 +68,19 @@ class EchoFreeUdpMulticastBus(UdpMulticastBus):
         self._last_stamp = 0.0
         self.own_frames_dropped = 0
 
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        stamp = max(time.time(), self._last_stamp + 1e-6)
-        self._last_stamp = stamp
-        data = pack_message(can.Message(
+    @staticmethod
+    def _pack(msg: can.Message, stamp: float) -> bytes:
+        """`msg` as python-can's udp_multicast datagram, stamped `stamp` (the stamp makes it unique)."""
+        return pack_message(can.Message(
             timestamp=stamp, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
             is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame,
             dlc=msg.dlc, data=msg.data, is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch,
             error_state_indicator=msg.error_state_indicator, channel=msg.channel))
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        stamp = max(time.time(), self._last_stamp + 1e-6)
+        self._last_stamp = stamp
+        data = self._pack(msg, stamp)
         self._sent[data] += 1
         self._sent_order.append(data)
         if len(self._sent_order) > self._MEMORY:
@@ -90,11 +95,7 @@ class EchoFreeUdpMulticastBus(UdpMulticastBus):
         as `send` packs it, looked up among our own frames and unpacked as `recv` unpacks it. Realtime
         loops call it (through `rehearse_frame`) just before a frame is due, so that this code is in the
         CPU caches when the frame comes (docs/bench.md, cache warming)."""
-        data = pack_message(can.Message(
-            timestamp=time.time(), arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
-            is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame,
-            dlc=msg.dlc, data=msg.data, is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch,
-            error_state_indicator=msg.error_state_indicator, channel=msg.channel))
+        data = self._pack(msg, time.time())
         self._sent.get(data)
         unpack_message(data, replace={"timestamp": 0.0}, check=True)
 
