@@ -163,9 +163,19 @@ class AutopilotService:
                                         mav.MAV_MODE_FLAG_SAFETY_ARMED | mav.MAV_MODE_FLAG_HIL_ENABLED
                                         | mav.mavlink2.MAV_MODE_FLAG_AUTO_ENABLED, 0, mav.mavlink2.MAV_STATE_ACTIVE)
 
+    def _can_address(self) -> int:
+        """Our NMEA 2000 source address: the claimed one once the claim stands, else the preferred one."""
+        return self.claimer.address if self.claimer.claimed else self.opt.address
+
+    def _actuator_controls(self, t: float, rudder_rad: float, rpm: float, *, armed: bool, lockstep: bool):
+        """The HIL_ACTUATOR_CONTROLS carrying these orders (fractions of the configured limits)."""
+        return mav.hil_actuator_controls(mav.ActuatorOrders(t=t, rudder_order_rad=rudder_rad, rpm_order=rpm,
+                                                            armed=armed, lockstep=lockstep),
+                                         self.config.rudder_limit_rad, self.config.rpm_max)
+
     def _encode_can(self, values: dict, out: list) -> None:
         try:
-            out.extend(self.profile.encode(values, self.claimer.address if self.claimer.claimed else self.opt.address))
+            out.extend(self.profile.encode(values, self._can_address()))
         except CodecError as exc:
             self.stats["encode_refused"] += 1
             print(f"autopilot: not sent ({exc})", file=sys.stderr)
@@ -202,10 +212,7 @@ class AutopilotService:
         self.costs.lap("other")
         t = t_usec * 1e-6
         m = self.mav.mav
-        hac = mav.hil_actuator_controls(mav.ActuatorOrders(t=t, rudder_order_rad=sp.rudder_order_rad,
-                                                           rpm_order=sp.rpm_order, armed=True,
-                                                           lockstep=self.clock.lockstep),
-                                        cfg.rudder_limit_rad, cfg.rpm_max)
+        hac = self._actuator_controls(t, sp.rudder_order_rad, sp.rpm_order, armed=True, lockstep=self.clock.lockstep)
         rudder: list = []
         rpm: list = []
         self._encode_can({"rudder_order": sp.rudder_order_rad}, rudder)
@@ -270,9 +277,7 @@ class AutopilotService:
         try:
             self._can({"rudder_order": 0.0})
             self._can({"rpm_order": rpm})
-            self.mav.send(mav.hil_actuator_controls(mav.ActuatorOrders(t=max(t, 0.0), rudder_order_rad=0.0, rpm_order=rpm,
-                                                                       armed=False, lockstep=False),
-                                                    self.config.rudder_limit_rad, self.config.rpm_max))
+            self.mav.send(self._actuator_controls(max(t, 0.0), 0.0, rpm, armed=False, lockstep=False))
         except Exception as exc:  # the bus may be gone already: say so, do not hide the exit
             print(f"autopilot: final order not sent ({exc})", file=sys.stderr)
 
@@ -424,13 +429,12 @@ class AutopilotService:
                     mav.parse_plant_message(msg)
             meas = dataclasses.replace(self._last_meas, t=self._last_meas.t + self.period)
             sp = shadow.step(meas)
-            address = self.claimer.address if self.claimer.claimed else self.opt.address
+            address = self._can_address()
             for frame in (self.profile.encode({"rudder_order": sp.rudder_order_rad}, address)
                           + self.profile.encode({"rpm_order": sp.rpm_order}, address)):
                 rehearse_frame(self.bus, frame)
-            self._rehearsal_codec.pack(mav.hil_actuator_controls(
-                mav.ActuatorOrders(t=meas.t, rudder_order_rad=sp.rudder_order_rad, rpm_order=sp.rpm_order,
-                                   armed=True, lockstep=False), self.config.rudder_limit_rad, self.config.rpm_max))
+            self._rehearsal_codec.pack(self._actuator_controls(meas.t, sp.rudder_order_rad, sp.rpm_order,
+                                                               armed=True, lockstep=False))
 
     def run(self) -> int:
         self.clock.start()
