@@ -459,7 +459,9 @@ class PlantEmulator:
                 # readings go out at the instant itself (a spin to the deadline)
                 t = sim.state.t + self.dt
                 stepped = False
-                while clock.seconds_until(t) > _RT_SPIN_BEFORE_TICK_S:
+                # the spin to the instant starts early enough to hold the rehearsal (--rehearse-ms)
+                spin_from = max(_RT_SPIN_BEFORE_TICK_S, opt.rehearse_s or 0.0)
+                while clock.seconds_until(t) > spin_from:
                     if not stepped and self._answer_in:
                         sim.step(self.rudder_order, self.rpm_order / 60.0)
                         stepped = True
@@ -474,7 +476,7 @@ class PlantEmulator:
                         self.drain(0.0)
                         continue
                     self._answer_due_until = None
-                    self.drain(clock.seconds_until(t) - _RT_SPIN_BEFORE_TICK_S)
+                    self.drain(clock.seconds_until(t) - spin_from)
                 if not stepped:
                     self.drain(0.0)
                     sim.step(self.rudder_order, self.rpm_order / 60.0)
