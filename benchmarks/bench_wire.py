@@ -117,7 +117,7 @@ def lockstep_bench(out: pathlib.Path, extra: list[str], detail: bool) -> dict:
         for name, costs in (("plant-emulator", plant), ("autopilot", pilot)):
             print(f"  {name:<16}" + "".join(f"{costs.get(p, 0.0):9.1f}" for p in phases) + f"{sum(costs.values()):9.1f}")
         print("  (receive = waiting in select for the other process plus the recv calls; the two rows overlap in time)")
-    return {"loop_x": sim / loop_wall, "whole_x": sim / wall, "tick_us": loop_wall / ticks * 1e6}
+    return {"loop_x": sim / loop_wall, "whole_x": sim / wall}
 
 
 def realtime_bench(out: pathlib.Path, duration: float, rt_priority: int, extra: list[str], detail: bool) -> dict:
