@@ -36,8 +36,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", type=nmea_address, default=0x20, help="own NMEA 2000 source address (default 0x20)")
     p.add_argument("--log", default=None, help="CSV log of every setpoint")
     p.add_argument("--stats", default=None, help="JSON file for counters (and --profile-costs)")
+    p.add_argument("--output-phase-ms", type=output_phase_ms, default=1.0, metavar="MS",
+                   help="realtime: send each tick's orders MS after the heading that started it came in "
+                        "(a fixed output instant: a steady control period whatever the tick cost), at most "
+                        "a quarter of the control period; 0 = as soon as they are computed (default 1)")
     add_runtime_arguments(p)
     return p
+
+
+def output_phase_ms(text: str) -> float:
+    """argparse type of --output-phase-ms: milliseconds, 0 (off) up to 100."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"milliseconds expected, got {text!r}") from None
+    if not 0 <= value <= 100:
+        raise argparse.ArgumentTypeError(f"0 to 100 ms expected, got {text}")
+    return value
 
 
 def main(argv=None) -> int:
@@ -57,7 +72,9 @@ def main(argv=None) -> int:
                                  can_profile=args.can_profile, source=args.source, address=args.address,
                                  gcs_url=args.gcs, log_path=args.log, stats_path=args.stats,
                                  profile_costs=args.profile_costs, fault_crash_at_s=args.fault_crash_at,
-        spin_polls=args.spin_polls, rehearse_s=rehearsal_lead(args), **({} if args.rt_spin_ms is None else {"rt_spin_s": args.rt_spin_ms / 1000.0}))
+                                 spin_polls=args.spin_polls, rehearse_s=rehearsal_lead(args),
+                                 output_phase_s=args.output_phase_ms / 1000.0 or None,
+                                 **({} if args.rt_spin_ms is None else {"rt_spin_s": args.rt_spin_ms / 1000.0}))
         if args.rt_priority:
             from hil.clock import set_realtime_priority
 

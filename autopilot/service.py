@@ -30,6 +30,13 @@ effect: the heading frames decoded again, the control step on a copy of the auto
 idle time after the answer), the orders encoded and packed (`rehearse`). Nothing is sent, no counter
 or state of the real autopilot changes. ``--no-rehearse`` turns it off (the benchmark compares).
 
+Fixed output instant (realtime): each tick's orders leave ``--output-phase-ms`` (default 1 ms, at
+most a quarter of the wall control period) after the heading that started the tick came in, not as
+soon as they are computed, so the control period the steering gear sees does not move with what the
+tick cost (a PLC's or EtherCAT's synchronous output, here phase-locked to the heading). Orders ready
+later leave at once and are counted (``orders_after_output_instant``); the wait polls the clock,
+never sleeps. ``--output-phase-ms 0`` sends as soon as ready. Lockstep never holds.
+
 SIGINT/SIGTERM: a final order (rudder midships, RPM held at the last order) on CAN and MAVLink, logs
 flushed, exit 0. Stdout: ``READY`` once the bus and link are open.
 """
@@ -84,6 +91,7 @@ class ServiceOptions:
     spin_polls: int | None = None  # lockstep busy polls before blocking; None = auto (hil.process.spin_polls_for)
     rt_spin_s: float = 0.002      # realtime: poll without sleeping this long either side of the next heading
     rehearse_s: float | None = 0.002  # realtime: rehearse the tick this long before the next heading; None = never
+    output_phase_s: float | None = 0.001  # realtime: orders leave this long after the heading came in; None = when ready
 
 
 class Stop(Exception):
@@ -98,6 +106,9 @@ class AutopilotService:
         self.clock = make_clock(options.mode, options.speed if options.mode == "accelerated" else None)
         self.spin_polls = spin_polls_for(options.spin_polls, self.clock.lockstep)
         self.period = config.control_period_s
+        # fixed output instant (module doc): at most a quarter of the wall control period after the heading
+        phase = options.output_phase_s if not self.clock.lockstep else None
+        self.output_phase_s = min(phase, 0.25 * self.period / self.clock.speed) if phase else None
         # latest sensor values
         self.lat = self.lon = None
         self.fix_t = None
@@ -113,7 +124,10 @@ class AutopilotService:
         self.next_heartbeat_t = 0.0
         self.stats = Counter()
         self.tick_s: list[float] = []   # realtime: control step + sending, wall seconds per tick
+        self.ready_s: list[float] = []  # realtime: heading in -> orders ready to leave, wall seconds per tick
         self._last_tick_wall: float | None = None
+        self._rx_wall = 0.0             # realtime: when the last poll that found data returned
+        self._output_at: float | None = None  # realtime: the wall instant this tick's orders leave
         self.costs = PhaseTimer(options.profile_costs)
         self.gc = IdleCollector()  # realtime only: garbage collected after the answer, not during a tick
         self._log_file = self._log = None
@@ -204,6 +218,21 @@ class AutopilotService:
         self.mav.send_packed(pending)
         self.costs.lap("send")
 
+    def _hold_orders(self) -> None:
+        """Realtime: wait (polling the clock, never sleeping) for this tick's output instant, the
+        heading's arrival + ``output_phase_s``. Orders ready after it leave at once and are counted."""
+        self.costs.lap("encode")
+        now = time.perf_counter()
+        self.ready_s.append(now - self._rx_wall)
+        at = self._output_at
+        if at is not None:
+            if now >= at:
+                self.stats["orders_after_output_instant"] += 1
+            else:
+                while time.perf_counter() < at:
+                    pass
+        self.costs.lap("hold")
+
     def send_setpoints(self, sp: Setpoints, t_usec: int) -> None:
         """Lockstep: extras, 127245, 129283, TSC1, NAV_CONTROLLER_OUTPUT, MISSION_CURRENT and
         HIL_ACTUATOR_CONTROLS last (the answer marker). Realtime: the orders first (127245, TSC1,
@@ -218,7 +247,9 @@ class AutopilotService:
         self._encode_can({"rudder_order": sp.rudder_order_rad}, rudder)
         self._encode_can({"rpm_order": sp.rpm_order}, rpm)
         if not self.clock.lockstep:  # realtime: the orders leave before any telemetry is encoded
-            self._burst(rudder + rpm + [self.mav.pack(hac)])
+            orders = rudder + rpm + [self.mav.pack(hac)]
+            self._hold_orders()
+            self._burst(orders)
         telemetry = [
             m.nav_controller_output_encode(0.0, 0.0, int(round(math.degrees(sp.psi_d_rad))) % 360,
                                            int(round(math.degrees(sp.track_course_rad))) % 360,
@@ -349,6 +380,8 @@ class AutopilotService:
     def drain(self, timeout: float | None) -> bool:
         self.costs.lap("other")
         ready = wait_readable(self._fds, timeout, self.spin_polls if timeout else 0)
+        if ready and not self.clock.lockstep:
+            self._rx_wall = time.perf_counter()
         self.costs.lap("receive")
         got = bool(ready)  # something arrived (maybe only our own multicast echo, dropped by the bus)
         while ready:
@@ -367,6 +400,8 @@ class AutopilotService:
             if self.clock.lockstep:
                 self.lockstep_ticks()
             ready, _, _ = select.select(self._fds, [], [], 0.0)
+            if ready and not self.clock.lockstep:
+                self._rx_wall = time.perf_counter()
         return got
 
     # ------------------------------------------------------------------ control
@@ -393,6 +428,7 @@ class AutopilotService:
                             rudder_rad=self.rudder, rpm=self.rpm, fix_t=self.fix_t)
         self.costs.lap("other")
         w0 = time.perf_counter() if not self.clock.lockstep else 0.0
+        self._output_at = self._rx_wall + self.output_phase_s if self.output_phase_s else None
         sp = self.autopilot.step(meas)
         self.costs.lap("control")
         self.send_setpoints(sp, t_usec)
@@ -494,4 +530,6 @@ class AutopilotService:
                 from hil.clock import timing_summary
 
                 stats.update(timing_summary(self.tick_s).as_dict("tick"))
+                stats.update(timing_summary(self.ready_s).as_dict("ready"))
+                stats["output_phase_ms"] = self.output_phase_s * 1000.0 if self.output_phase_s else 0.0
             pathlib.Path(self.opt.stats_path).write_text(json.dumps(stats, indent=2) + "\n")
