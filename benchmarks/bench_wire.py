@@ -9,13 +9,16 @@
 2. Realtime at 20 Hz (seed route with dt 0.05 s, 20 Hz control) for ``--duration`` seconds:
    sensor-to-setpoint latency p50/p99 (plant publishes the tick -> the HIL_ACTUATOR_CONTROLS for it is
    back) and control-period jitter p50/p99 (|period - 50 ms| of the setpoints arriving at the plant),
-   beside the raw loopback UDP round trip between two processes measured in the same run, and how late
-   the plant itself sent its ticks (a late tick is the machine's stall, not the wire's). Both
-   programs run SCHED_FIFO (``--rt-priority``, default 20; 0 for normal scheduling) when allowed.
+   beside the raw loopback UDP round trip between two processes measured in the same run, how late
+   the plant itself sent its ticks (a late tick is the machine's stall, not the wire's), how soon the
+   autopilot had its orders ready, and from the plant's per-tick timing.csv the jitter's p90/p95 and
+   how many samples over 1 ms sit next to a tick the plant itself sent late. Both programs run
+   SCHED_FIFO (``--rt-priority``, default 20; 0 for normal scheduling) when allowed.
 
-3. Unless ``--no-compare``: each mode run a second time without its speed-up (lockstep with
-   ``--spin-polls 0``, realtime with ``--no-rehearse``), and a table of both, so what the defaults buy
-   is measured on the same machine in the same minutes (docs/bench.md, Benchmark).
+3. Unless ``--no-compare``: each mode run again without its speed-ups (lockstep with
+   ``--spin-polls 0``; realtime with the autopilot's ``--output-phase-ms 0``, then also
+   ``--no-rehearse``), and a table of them, so what the defaults buy is measured on the same machine
+   in the same minutes (docs/bench.md, Benchmark).
 
 The figures depend on the machine and on what else runs on it; the table says the load average.
 """
@@ -120,8 +123,27 @@ def lockstep_bench(out: pathlib.Path, extra: list[str], detail: bool) -> dict:
     return {"loop_x": sim / loop_wall, "whole_x": sim / wall}
 
 
-def realtime_bench(out: pathlib.Path, duration: float, rt_priority: int, extra: list[str], detail: bool) -> dict:
-    """One realtime 20 Hz run with `extra` flags for both programs; prints the table if `detail`."""
+def jitter_tail(timing_csv: pathlib.Path, over_ms: float = 1.0, late_ms: float = 0.5) -> dict:
+    """From the plant's timing.csv (one row per tick): the jitter's p90 and p95 (the body, where the
+    autopilot's own timing shows), how many samples exceed `over_ms`, and how many of those belong to a
+    tick, or follow one, that the plant itself sent more than `late_ms` late (the machine's stall)."""
+    import csv
+
+    from hil.clock import percentile
+
+    with timing_csv.open(newline="") as f:
+        rows = list(csv.DictReader(f))[1:]  # the first tick waits for the autopilot's start
+    jitter = [float(row["jitter_ms"]) for row in rows if row["jitter_ms"]]
+    late = {i for i, row in enumerate(rows) if float(row["tick_late_ms"]) > late_ms}
+    big = [i for i, row in enumerate(rows) if row["jitter_ms"] and float(row["jitter_ms"]) > over_ms]
+    return {"jitter_p90_ms": percentile(jitter, 90), "jitter_p95_ms": percentile(jitter, 95), "over": len(big),
+            "samples": len(jitter), "stalled": sum(1 for i in big if i in late or i - 1 in late)}
+
+
+def realtime_bench(out: pathlib.Path, duration: float, rt_priority: int, extra: list[str], detail: bool,
+                   pilot_extra: tuple[str, ...] = (), plant_extra: tuple[str, ...] = ()) -> dict:
+    """One realtime 20 Hz run with `extra` flags for both programs (and `pilot_extra`, `plant_extra`
+    for one of them); prints the table if `detail`."""
     from hil.clock import timing_summary
     from hil.runner import run_over_wire
     from hil.scenario import load_scenario
@@ -131,13 +153,15 @@ def realtime_bench(out: pathlib.Path, duration: float, rt_priority: int, extra: 
     rtt = timing_summary(udp_round_trip())
     flags = (["--rt-priority", str(rt_priority)] if rt_priority else []) + extra
     metrics = run_over_wire(load_scenario(path), path, mode="realtime", speed=1.0, out_dir=out, progress=False,
-                            child_args={"plant-emulator": flags, "autopilot": flags})
+                            child_args={"plant-emulator": flags + list(plant_extra),
+                                        "autopilot": flags + list(pilot_extra)})
     sched = (out / "plant-emulator.stderr").read_text().splitlines()
     sched = next((line.split(": ", 1)[1] for line in sched if "SCHED" in line or "scheduling" in line), "normal scheduling")
     rtt_after = timing_summary(udp_round_trip())
+    tail = jitter_tail(out / "timing.csv")
     if detail:
         print(f"realtime, 20 Hz control over {duration:g} s (seed route, dt 0.05 s), both programs: {sched}, "
-              f"flags: {' '.join(extra) or 'defaults'}")
+              f"flags: {' '.join(extra + list(pilot_extra) + list(plant_extra)) or 'defaults'}")
         print(f"  {'figure':<38}{'p50 ms':>9}{'p99 ms':>9}{'max ms':>9}")
         print(f"  {'sensor-to-setpoint latency':<38}{metrics['latency_p50_ms']:9.3f}{metrics['latency_p99_ms']:9.3f}"
               f"{metrics['latency_max_ms']:9.3f}")
@@ -146,10 +170,21 @@ def realtime_bench(out: pathlib.Path, duration: float, rt_priority: int, extra: 
         plant = json.loads((out / "plant_stats.json").read_text())
         print(f"  {'plant tick lateness (its own pacing)':<38}{plant['tick_late_p50_ms']:9.3f}"
               f"{plant['tick_late_p99_ms']:9.3f}{plant['tick_late_max_ms']:9.3f}")
+        pilot = json.loads((out / "autopilot_stats.json").read_text())
+        print(f"  {'autopilot: heading in -> orders ready':<38}{pilot['ready_p50_ms']:9.3f}"
+              f"{pilot['ready_p99_ms']:9.3f}{pilot['ready_max_ms']:9.3f}")
         print(f"  {'raw loopback UDP round trip (before)':<38}{rtt.p50_ms:9.3f}{rtt.p99_ms:9.3f}{rtt.max_ms:9.3f}")
         print(f"  {'raw loopback UDP round trip (after)':<38}{rtt_after.p50_ms:9.3f}{rtt_after.p99_ms:9.3f}"
               f"{rtt_after.max_ms:9.3f}")
-    return {k: metrics[k] for k in ("latency_p50_ms", "latency_p99_ms", "jitter_p50_ms", "jitter_p99_ms")}
+        print(f"  jitter p90 {tail['jitter_p90_ms']:.3f} ms, p95 {tail['jitter_p95_ms']:.3f} ms; over 1 ms: "
+              f"{tail['over']} of {tail['samples']}, {tail['stalled']} of them next to a tick the plant itself "
+              "sent over 0.5 ms late (the machine stalled, not the wire)")
+        late = pilot.get("orders_after_output_instant", 0)
+        if pilot.get("output_phase_ms"):
+            print(f"  orders sent {pilot['output_phase_ms']:.2f} ms after the heading (fixed output instant); "
+                  f"{late} of {pilot['ticks']} ticks were ready only later and sent at once")
+    return {**{k: metrics[k] for k in ("latency_p50_ms", "latency_p99_ms", "jitter_p50_ms", "jitter_p99_ms")},
+            "jitter_p95_ms": tail["jitter_p95_ms"]}
 
 
 def main(argv=None) -> int:
@@ -160,7 +195,8 @@ def main(argv=None) -> int:
     p.add_argument("--skip-lockstep", action="store_true")
     p.add_argument("--skip-realtime", action="store_true")
     p.add_argument("--no-compare", dest="compare", action="store_false",
-                   help="skip the second runs without the speed-ups (lockstep --spin-polls 0, realtime --no-rehearse)")
+                   help="skip the runs without the speed-ups (lockstep --spin-polls 0; realtime "
+                        "--output-phase-ms 0, then also --no-rehearse)")
     p.add_argument("--out", default=None, help="keep the run directories here (default: a temporary directory)")
     args = p.parse_args(argv if argv is not None else [])
     from hil.errors import UserError
@@ -187,11 +223,15 @@ def run(args: argparse.Namespace) -> int:
         if not args.skip_realtime:
             on = realtime_bench(base / "realtime", args.duration, args.rt_priority, [], detail=True)
             if args.compare:
+                asap = realtime_bench(base / "realtime-asap", args.duration, args.rt_priority, [], detail=False,
+                                      pilot_extra=("--output-phase-ms", "0"))
                 off = realtime_bench(base / "realtime-norehearse", args.duration, args.rt_priority,
-                                     ["--no-rehearse"], detail=False)
+                                     ["--no-rehearse"], detail=False, pilot_extra=("--output-phase-ms", "0"))
                 for key, label in (("latency_p50_ms", "latency p50 ms"), ("latency_p99_ms", "latency p99 ms"),
-                                   ("jitter_p50_ms", "jitter p50 ms"), ("jitter_p99_ms", "jitter p99 ms")):
-                    rows.append((label, "rehearsal on / off", on[key], off[key]))
+                                   ("jitter_p50_ms", "jitter p50 ms"), ("jitter_p95_ms", "jitter p95 ms"),
+                                   ("jitter_p99_ms", "jitter p99 ms")):
+                    rows.append((label, "output instant 1 ms / 0", on[key], asap[key]))
+                    rows.append((label, "rehearsal on / off (0)", asap[key], off[key]))
         if rows:
             print("what the defaults buy (same machine, run one after the other):")
             print(f"  {'figure':<32}{'compared':<22}{'default':>9}{'without':>9}")

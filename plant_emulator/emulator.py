@@ -46,6 +46,7 @@ Stdout lines for the bench: ``LISTENING``, ``RUNNING``, ``PROGRESS <t> <duration
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import pathlib
@@ -84,6 +85,18 @@ MISSION_STATE_COMPLETE = 5
 # realtime: how long before a tick's instant the plant stops sleeping and polls (spins) to it, so the
 # readings leave on time whatever the wake-up latency of the (virtual) CPU
 _RT_SPIN_BEFORE_TICK_S = 0.002
+
+
+@dataclass
+class TickTiming:
+    """Realtime: the wall-clock record of one tick (seconds; timing.csv in ms)."""
+    t: float                      # simulated time of the tick
+    wall: float                   # perf_counter when its first frame was about to be sent
+    late: float                   # how late that was after the tick's instant
+    spin_lead: float | None       # how long before the instant the final spin to it began
+    publish: float | None = None  # sending the tick's readings
+    latency: float | None = None  # sensor-to-setpoint latency of its answer
+    answer_wall: float | None = None  # perf_counter when the answer was in
 
 
 @dataclass
@@ -161,7 +174,9 @@ class PlantEmulator:
         self.tick_late_s: list[float] = []  # realtime: how late each tick went out after its instant
         self._log: list = []   # (frame or message, simulated time) waiting for flush_log
         self.answer_walls: list[float] = []
-        self._tick_walls: dict[int, float] = {}
+        self.timing: list[TickTiming] = []    # realtime: one per tick (timing.csv)
+        self._recent_ticks: dict[int, TickTiming] = {}  # the last ticks by time_usec, for their answers
+        self._spin_lead: float | None = None  # realtime: wall s before the coming instant its final spin began
         self._last_tick_wall: float | None = None
         self._answer_due_until: float | None = None
         self._answer_in = False
@@ -323,11 +338,13 @@ class PlantEmulator:
                 self._answer_due_until = None
                 self._answer_in = True
                 self.answer_walls.append(wall)
-                sent = self._tick_walls.pop(int(msg.time_usec), None)
-                if sent is None:
-                    sent = self._last_tick_wall
-                if sent is not None:
-                    self.latencies.append(wall - sent)
+                # the tick answered: by its time stamp when the autopilot takes its time from MAVLink,
+                # else (its own clock) the latest tick
+                tick = self._recent_ticks.pop(int(msg.time_usec), None) or (self.timing[-1] if self.timing else None)
+                if tick is not None:
+                    self.latencies.append(wall - tick.wall)
+                    if tick.answer_wall is None:
+                        tick.latency, tick.answer_wall = wall - tick.wall, wall
             if self.opt.orders == "mavlink":
                 self.rudder_order, self.rpm_order = orders.rudder_order_rad, orders.rpm_order
         elif mtype == "NAV_CONTROLLER_OUTPUT":
@@ -486,6 +503,7 @@ class PlantEmulator:
                 # spin (polling the sockets) to the instant: no sleep whose wake-up would be late;
                 # the rehearsal of what comes next on the way
                 rehearsed = opt.rehearse_s is None
+                self._spin_lead = clock.wall_of(t) - time.perf_counter()
                 while True:
                     left = clock.seconds_until(t)
                     if left <= 0:
@@ -512,13 +530,15 @@ class PlantEmulator:
                 self.tick_late_s.append(self._last_tick_wall - clock.wall_of(t))
                 self._answer_due_until = self._last_tick_wall + self.opt.rt_spin_s if self.opt.rt_spin_s > 0 else None
                 self._answer_in = False
-                self._tick_walls[mav.time_to_usec(t)] = self._last_tick_wall
-                if len(self._tick_walls) > 64:
-                    self._tick_walls.pop(next(iter(self._tick_walls)))
+                self.timing.append(TickTiming(t, self._last_tick_wall, self.tick_late_s[-1], self._spin_lead))
+                self._recent_ticks[mav.time_to_usec(t)] = self.timing[-1]
+                if len(self._recent_ticks) > 64:
+                    self._recent_ticks.pop(next(iter(self._recent_ticks)))
             self.costs.lap("sensors")
             self.publish(encoded, t)
             if tick and not clock.lockstep:
                 self.publish_s.append(time.perf_counter() - self._last_tick_wall)
+                self.timing[-1].publish = self.publish_s[-1]
             if clock.lockstep:
                 self.flush_log()
             if tick:
@@ -588,6 +608,28 @@ class PlantEmulator:
             stats.update(timing_summary(self.publish_s).as_dict("publish"))
             stats.update(timing_summary(self.tick_late_s[1:]).as_dict("tick_late"))
             stats["control_period_wall_s"] = period_wall
+            write_timing_csv(out / "timing.csv", self.timing, period_wall)
         if self.costs.enabled:
             stats["cost_ns"] = dict(self.costs.ns)
         (out / "plant_stats.json").write_text(json.dumps(stats, indent=2) + "\n")
+
+
+def write_timing_csv(path: pathlib.Path, ticks: list[TickTiming], period_wall: float) -> None:
+    """Realtime: one row per tick, the figures behind the latency and jitter summaries (docs/bench.md):
+    how late the tick's readings went out after its instant, how long sending them took, the
+    sensor-to-setpoint latency of its answer, |answer spacing - control period| against the last
+    answer that came (both blank where no answer to that tick came), and how long before the instant
+    the plant was done with the last step and began its final spin to it (negative: it was still busy,
+    or not running, at the instant)."""
+    last_answer = None
+    with path.open("w", newline="") as f:
+        out = csv.writer(f)
+        out.writerow(["t_s", "tick_late_ms", "publish_ms", "latency_ms", "jitter_ms", "spin_lead_ms"])
+        for tick in ticks:
+            jitter = None
+            if tick.answer_wall is not None:
+                if last_answer is not None:
+                    jitter = abs(tick.answer_wall - last_answer - period_wall)
+                last_answer = tick.answer_wall
+            out.writerow([f"{tick.t:.3f}"] + ["" if v is None else f"{1000.0 * v:.4f}"
+                                              for v in (tick.late, tick.publish, tick.latency, jitter, tick.spin_lead)])

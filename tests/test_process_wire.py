@@ -7,6 +7,7 @@ CAN (python-can udp_multicast on a private port per run), on a short scenario wr
 - a realtime smoke run: orders flow, states advance (behaviour, not timing).
 """
 
+import csv
 import json
 import math
 
@@ -184,6 +185,20 @@ def test_realtime_smoke_orders_flow_and_states_advance(tmp_path):
         assert stats.get("rehearsals", 0) >= 25, (name, stats.get("rehearsals"))
     for name in ("plant-emulator.stderr", "autopilot.stderr"):
         assert "rehearsal switched off" not in (tmp_path / "rt" / name).read_text()
+    # the autopilot held its orders to the fixed output instant (1 ms after the heading, default)
+    pilot = json.loads((tmp_path / "rt" / "autopilot_stats.json").read_text())
+    assert pilot["output_phase_ms"] == 1.0 and pilot["ready_samples"] >= 25
+    # timing.csv: a row per tick, and its samples are the ones metrics.json summarises
+    with (tmp_path / "rt" / "timing.csv").open(newline="") as f:
+        timing = list(csv.DictReader(f))
+    assert len(timing) == len(rows)
+    assert [float(r["t_s"]) for r in timing] == pytest.approx(ts, abs=1e-3)
+    latencies = [float(r["latency_ms"]) for r in timing if r["latency_ms"]]
+    jitters = [float(r["jitter_ms"]) for r in timing if r["jitter_ms"]]
+    assert len(latencies) >= len(rows) - 3 and len(jitters) == len(latencies) - 1
+    assert min(latencies) > 0
+    assert max(latencies[1:]) == pytest.approx(metrics["latency_max_ms"], abs=1e-3)
+    assert max(jitters[1:]) == pytest.approx(metrics["jitter_max_ms"], abs=1e-3)
 
 
 def test_lockstep_with_mavlink_sensors_and_orders_also_equals_the_in_process_run(lockstep_runs, tmp_path):
