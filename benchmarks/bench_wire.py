@@ -141,9 +141,9 @@ def jitter_tail(timing_csv: pathlib.Path, over_ms: float = 1.0, late_ms: float =
 
 
 def realtime_bench(out: pathlib.Path, duration: float, rt_priority: int, extra: list[str], detail: bool,
-                   pilot_extra: tuple[str, ...] = (), plant_extra: tuple[str, ...] = ()) -> dict:
-    """One realtime 20 Hz run with `extra` flags for both programs (and `pilot_extra`, `plant_extra`
-    for one of them); prints the table if `detail`."""
+                   pilot_extra: tuple[str, ...] = ()) -> dict:
+    """One realtime 20 Hz run with `extra` flags for both programs and `pilot_extra` for the autopilot
+    alone; prints the table if `detail`."""
     from hil.clock import timing_summary
     from hil.runner import run_over_wire
     from hil.scenario import load_scenario
@@ -153,15 +153,14 @@ def realtime_bench(out: pathlib.Path, duration: float, rt_priority: int, extra: 
     rtt = timing_summary(udp_round_trip())
     flags = (["--rt-priority", str(rt_priority)] if rt_priority else []) + extra
     metrics = run_over_wire(load_scenario(path), path, mode="realtime", speed=1.0, out_dir=out, progress=False,
-                            child_args={"plant-emulator": flags + list(plant_extra),
-                                        "autopilot": flags + list(pilot_extra)})
+                            child_args={"plant-emulator": flags, "autopilot": flags + list(pilot_extra)})
     sched = (out / "plant-emulator.stderr").read_text().splitlines()
     sched = next((line.split(": ", 1)[1] for line in sched if "SCHED" in line or "scheduling" in line), "normal scheduling")
     rtt_after = timing_summary(udp_round_trip())
     tail = jitter_tail(out / "timing.csv")
     if detail:
         print(f"realtime, 20 Hz control over {duration:g} s (seed route, dt 0.05 s), both programs: {sched}, "
-              f"flags: {' '.join(extra + list(pilot_extra) + list(plant_extra)) or 'defaults'}")
+              f"flags: {' '.join(extra) or 'defaults'}" + (f", autopilot {' '.join(pilot_extra)}" if pilot_extra else ""))
         print(f"  {'figure':<38}{'p50 ms':>9}{'p99 ms':>9}{'max ms':>9}")
         print(f"  {'sensor-to-setpoint latency':<38}{metrics['latency_p50_ms']:9.3f}{metrics['latency_p99_ms']:9.3f}"
               f"{metrics['latency_max_ms']:9.3f}")

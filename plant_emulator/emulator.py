@@ -31,8 +31,9 @@ Clock modes (`hil.clock`), one loop:
 Realtime rehearsal (cache warming, as in the autopilot: docs/bench.md): ``--rehearse-ms`` (default
 2 ms) before each instant the plant runs, once and with no effect, the code of what comes next: the
 heading frames' packing by the bus, and the receive path of the answer (the last answer's CAN order
-frames unpacked and decoded, its HIL_ACTUATOR_CONTROLS parsed by a socket-free codec). Nothing is
-sent; no counter changes. ``--no-rehearse`` turns it off.
+frames unpacked and decoded, its HIL_ACTUATOR_CONTROLS parsed by a socket-free codec); and once more
+the answer's receive path right after the readings are sent, while the autopilot computes (sending
+evicts it). Nothing is sent; no counter but ``rehearsals`` changes. ``--no-rehearse`` turns it off.
 
 It records, per control tick before the orders are applied (as the in-process loop does), a states.csv
 row via `hil.records`: the true state, the orders as received, XTE and waypoint index as the autopilot
@@ -539,6 +540,8 @@ class PlantEmulator:
             if tick and not clock.lockstep:
                 self.publish_s.append(time.perf_counter() - self._last_tick_wall)
                 self.timing[-1].publish = self.publish_s[-1]
+                if opt.rehearse_s is not None:
+                    self.rehearse(())  # the answer's receive path again: sending the readings evicted it
             if clock.lockstep:
                 self.flush_log()
             if tick:
@@ -565,11 +568,11 @@ class PlantEmulator:
         print("DONE", flush=True)
         return 0
 
-    def rehearse(self, heading_frames: list) -> None:
+    def rehearse(self, heading_frames: list | tuple) -> None:
         """Run the code of the next instant and its answer once, with no effect (module doc): the
-        heading frames through the bus's packing, the last answer's CAN frames through unpacking and
-        the DBC, its HIL_ACTUATOR_CONTROLS through MAVLink parsing. A failure switches the rehearsal
-        off (said once on stderr); it never stops the plant."""
+        heading frames through the bus's packing (none: only the answer's part), the last answer's CAN
+        frames through unpacking and the DBC, its HIL_ACTUATOR_CONTROLS through MAVLink parsing. A
+        failure switches the rehearsal off (said once on stderr); it never stops the plant."""
         with rehearsal("plant-emulator", self.opt, self.profile, self.stats):
             for frame in heading_frames:
                 rehearse_frame(self.bus, frame)

@@ -153,8 +153,9 @@ def test_plant_rehearsal_sends_nothing_and_keeps_its_orders_and_counters(tmp_pat
         heading_frames = profile.encode({"heading": 0.5}, PLANT)
         before = (dict(plant.stats), dict(plant.profile.stats), plant.rudder_order, plant.can_rpm_order)
         plant.rehearse(heading_frames)
+        plant.rehearse(())  # the answer's part alone, as right after the readings are sent
         stats = dict(plant.stats)
-        assert stats.pop("rehearsals") == 1
+        assert stats.pop("rehearsals") == 2
         before[0].pop("rehearsals", None)
         assert (stats, dict(plant.profile.stats), plant.rudder_order, plant.can_rpm_order) == before
         assert drain_count(listener) == 0, "a rehearsal sent a frame"
