@@ -36,10 +36,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", type=nmea_address, default=0x20, help="own NMEA 2000 source address (default 0x20)")
     p.add_argument("--log", default=None, help="CSV log of every setpoint")
     p.add_argument("--stats", default=None, help="JSON file for counters (and --profile-costs)")
-    p.add_argument("--output-phase-ms", type=output_phase_ms, default=1.0, metavar="MS",
+    p.add_argument("--output-phase-ms", type=output_phase_ms, default=None, metavar="MS",
                    help="realtime: send each tick's orders MS after the heading that started it came in "
                         "(a fixed output instant: a steady control period whatever the tick cost), at most "
-                        "a quarter of the control period; 0 = as soon as they are computed (default 1)")
+                        "a quarter of the control period; 0 = as soon as they are computed (default 0.8)")
     add_runtime_arguments(p)
     return p
 
@@ -73,8 +73,9 @@ def main(argv=None) -> int:
                                  gcs_url=args.gcs, log_path=args.log, stats_path=args.stats,
                                  profile_costs=args.profile_costs, fault_crash_at_s=args.fault_crash_at,
                                  spin_polls=args.spin_polls, rehearse_s=rehearsal_lead(args),
-                                 output_phase_s=args.output_phase_ms / 1000.0 or None,
-                                 **({} if args.rt_spin_ms is None else {"rt_spin_s": args.rt_spin_ms / 1000.0}))
+                                 **({} if args.rt_spin_ms is None else {"rt_spin_s": args.rt_spin_ms / 1000.0}),
+                                 **({} if args.output_phase_ms is None
+                                    else {"output_phase_s": args.output_phase_ms / 1000.0 or None}))
         if args.rt_priority:
             from hil.clock import set_realtime_priority
 

@@ -30,7 +30,7 @@ effect: the heading frames decoded again, the control step on a copy of the auto
 idle time after the answer), the orders encoded and packed (`rehearse`). Nothing is sent, no counter
 or state of the real autopilot changes. ``--no-rehearse`` turns it off (the benchmark compares).
 
-Fixed output instant (realtime): each tick's orders leave ``--output-phase-ms`` (default 1 ms, at
+Fixed output instant (realtime): each tick's orders leave ``--output-phase-ms`` (default 0.8 ms, at
 most a quarter of the wall control period) after the heading that started the tick came in, not as
 soon as they are computed, so the control period the steering gear sees does not move with what the
 tick cost (a PLC's or EtherCAT's synchronous output, here phase-locked to the heading). Orders ready
@@ -91,7 +91,7 @@ class ServiceOptions:
     spin_polls: int | None = None  # lockstep busy polls before blocking; None = auto (hil.process.spin_polls_for)
     rt_spin_s: float = 0.002      # realtime: poll without sleeping this long either side of the next heading
     rehearse_s: float | None = 0.002  # realtime: rehearse the tick this long before the next heading; None = never
-    output_phase_s: float | None = 0.001  # realtime: orders leave this long after the heading came in; None = when ready
+    output_phase_s: float | None = 0.0008  # realtime: orders leave this long after the heading came in; None = when ready
 
 
 class Stop(Exception):

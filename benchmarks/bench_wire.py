@@ -229,7 +229,7 @@ def run(args: argparse.Namespace) -> int:
                 for key, label in (("latency_p50_ms", "latency p50 ms"), ("latency_p99_ms", "latency p99 ms"),
                                    ("jitter_p50_ms", "jitter p50 ms"), ("jitter_p95_ms", "jitter p95 ms"),
                                    ("jitter_p99_ms", "jitter p99 ms")):
-                    rows.append((label, "output instant 1 ms / 0", on[key], asap[key]))
+                    rows.append((label, "output instant on / 0", on[key], asap[key]))
                     rows.append((label, "rehearsal on / off (0)", asap[key], off[key]))
         if rows:
             print("what the defaults buy (same machine, run one after the other):")

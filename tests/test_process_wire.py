@@ -185,9 +185,9 @@ def test_realtime_smoke_orders_flow_and_states_advance(tmp_path):
         assert stats.get("rehearsals", 0) >= 25, (name, stats.get("rehearsals"))
     for name in ("plant-emulator.stderr", "autopilot.stderr"):
         assert "rehearsal switched off" not in (tmp_path / "rt" / name).read_text()
-    # the autopilot held its orders to the fixed output instant (1 ms after the heading, default)
+    # the autopilot held its orders to the fixed output instant (0.8 ms after the heading, default)
     pilot = json.loads((tmp_path / "rt" / "autopilot_stats.json").read_text())
-    assert pilot["output_phase_ms"] == 1.0 and pilot["ready_samples"] >= 25
+    assert pilot["output_phase_ms"] == pytest.approx(0.8) and pilot["ready_samples"] >= 25
     # timing.csv: a row per tick, and its samples are the ones metrics.json summarises
     with (tmp_path / "rt" / "timing.csv").open(newline="") as f:
         timing = list(csv.DictReader(f))
