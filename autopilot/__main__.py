@@ -18,7 +18,7 @@ import signal
 import sys
 
 from hil.errors import UserError
-from hil.process import add_runtime_arguments, rehearsal_lead, nmea_address
+from hil.process import add_runtime_arguments, milliseconds_arg, rehearsal_lead, nmea_address
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -36,23 +36,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", type=nmea_address, default=0x20, help="own NMEA 2000 source address (default 0x20)")
     p.add_argument("--log", default=None, help="CSV log of every setpoint")
     p.add_argument("--stats", default=None, help="JSON file for counters (and --profile-costs)")
-    p.add_argument("--output-phase-ms", type=output_phase_ms, default=None, metavar="MS",
+    p.add_argument("--output-phase-ms", type=milliseconds_arg(lambda ms: 0 <= ms <= 100, "0 to 100 ms"),
+                   default=None, metavar="MS",
                    help="realtime: send each tick's orders MS after the heading that started it came in "
                         "(a fixed output instant: a steady control period whatever the tick cost), at most "
                         "a quarter of the control period; 0 = as soon as they are computed (default 0.8)")
     add_runtime_arguments(p)
     return p
-
-
-def output_phase_ms(text: str) -> float:
-    """argparse type of --output-phase-ms: milliseconds, 0 (off) up to 100."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"milliseconds expected, got {text!r}") from None
-    if not 0 <= value <= 100:
-        raise argparse.ArgumentTypeError(f"0 to 100 ms expected, got {text}")
-    return value
 
 
 def main(argv=None) -> int:

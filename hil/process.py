@@ -118,12 +118,20 @@ def rehearsal_lead(args: argparse.Namespace) -> float | None:
     return None if args.no_rehearse else args.rehearse_ms / 1000.0
 
 
-def _lead_ms(text: str) -> float:
-    """argparse type of --rehearse-ms: milliseconds, more than 0 and under 1000."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"milliseconds expected, got {text!r}") from None
-    if not 0 < value < 1000:
-        raise argparse.ArgumentTypeError(f"more than 0 and under 1000 ms expected, got {text}")
-    return value
+def milliseconds_arg(accept, expected: str):
+    """An argparse type for a duration flag in ms: a number for which `accept(value)` holds (NaN never
+    does), else an error saying `expected`."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"milliseconds expected, got {text!r}") from None
+        if not accept(value):
+            raise argparse.ArgumentTypeError(f"{expected} expected, got {text}")
+        return value
+
+    return parse
+
+
+_lead_ms = milliseconds_arg(lambda ms: 0 < ms < 1000, "more than 0 and under 1000 ms")  # --rehearse-ms

@@ -15,13 +15,12 @@ import time
 import pytest
 
 from autopilot.service import AutopilotService, ServiceOptions
-from hil.bus import open_bus
 from hil.closed_loop import autopilot_config_from_scenario
 from hil.codecs import nmea2000 as n2k
 from hil.codecs.can import CanProfile
 from hil.scenario import load_scenario
 
-from test_rehearsal import free_udp_port, sensor_frames
+from test_rehearsal import realtime_services, sensor_frames
 
 SEED = "scenarios/seed_route.toml"
 PHASE_S = 0.020  # well above a tick's cost (under 1 ms here), under the cap of 25 ms at 10 Hz
@@ -39,25 +38,10 @@ def first_order_frame_at(bus, wait_s=0.5):
 
 @pytest.fixture
 def phased_and_immediate():
-    """Two realtime autopilots on private buses: orders held PHASE_S after the heading, or sent when
-    ready; a listener on the first one's bus. Their clocks follow a simulated time the test moves."""
-    config = autopilot_config_from_scenario(load_scenario(SEED))
-    sim_t = [0.0]
-    made, listeners = [], []
-    for phase in (PHASE_S, None):
-        port = free_udp_port()
-        svc = AutopilotService(config, ServiceOptions(mode="realtime", bus=f"udp_multicast:{port}",
-                                                      mavlink_url=f"udpout:127.0.0.1:{free_udp_port()}",
-                                                      output_phase_s=phase))
-        svc.open()
-        svc.clock.now = lambda: sim_t[0]
-        made.append(svc)
-        listeners.append(open_bus(f"udp_multicast:{port}"))
-    yield made, listeners[0], sim_t
-    for svc in made:
-        svc.close()
-    for bus in listeners:
-        bus.shutdown()
+    """Two realtime autopilots: orders held PHASE_S after the heading, or sent when ready; a listener
+    on the first one's bus."""
+    with realtime_services({"output_phase_s": PHASE_S}, {"output_phase_s": None}) as (made, listeners, sim_t):
+        yield made, listeners[0], sim_t
 
 
 def test_orders_leave_at_the_output_instant_and_the_setpoints_are_unchanged(phased_and_immediate):

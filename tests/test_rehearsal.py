@@ -6,6 +6,7 @@ or decode statistic moved, and a failure inside it switches it off instead of st
 The realtime smoke run in test_process_wire.py checks that both programs rehearse in a real run.
 """
 
+import contextlib
 import math
 import pickle
 import socket
@@ -55,27 +56,36 @@ def sensor_frames(profile, k: int) -> list:
             + profile.encode({"heading": heading}, PLANT))
 
 
-@pytest.fixture
-def twins():
-    """Two realtime autopilot services on private buses, one rehearsing and one not, with a listener
-    on the rehearsing one's bus; their clocks follow a simulated time the test moves."""
+@contextlib.contextmanager
+def realtime_services(*options: dict):
+    """Realtime autopilot services on private buses, one per dict of ServiceOptions fields, each with a
+    listener on its bus; their clocks follow a simulated time the test moves (``sim_t[0]``)."""
     config = autopilot_config_from_scenario(load_scenario(SEED))
     sim_t = [0.0]
     made, listeners = [], []
-    for rehearse_s in (0.002, None):
-        port = free_udp_port()
-        svc = AutopilotService(config, ServiceOptions(mode="realtime", bus=f"udp_multicast:{port}",
-                                                      mavlink_url=f"udpout:127.0.0.1:{free_udp_port()}",
-                                                      rehearse_s=rehearse_s))
-        svc.open()
-        svc.clock.now = lambda: sim_t[0]
-        made.append(svc)
-        listeners.append(open_bus(f"udp_multicast:{port}"))
-    yield made, listeners[0], sim_t
-    for svc in made:
-        svc.close()
-    for bus in listeners:
-        bus.shutdown()
+    try:
+        for fields in options:
+            port = free_udp_port()
+            svc = AutopilotService(config, ServiceOptions(mode="realtime", bus=f"udp_multicast:{port}",
+                                                          mavlink_url=f"udpout:127.0.0.1:{free_udp_port()}",
+                                                          **fields))
+            svc.open()
+            svc.clock.now = lambda: sim_t[0]
+            made.append(svc)
+            listeners.append(open_bus(f"udp_multicast:{port}"))
+        yield made, listeners, sim_t
+    finally:
+        for svc in made:
+            svc.close()
+        for bus in listeners:
+            bus.shutdown()
+
+
+@pytest.fixture
+def twins():
+    """A rehearsing and a plain autopilot, with a listener on the rehearsing one's bus."""
+    with realtime_services({"rehearse_s": 0.002}, {"rehearse_s": None}) as (made, listeners, sim_t):
+        yield made, listeners[0], sim_t
 
 
 def test_rehearsal_changes_no_setpoint_sends_nothing_and_moves_no_counter(twins):
