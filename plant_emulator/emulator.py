@@ -171,11 +171,9 @@ class PlantEmulator:
         self.costs = PhaseTimer(options.profile_costs)
         self.gc = IdleCollector()  # realtime only: garbage collected after the answer, not during a tick
         self.latencies: list[float] = []
-        self.publish_s: list[float] = []
-        self.tick_late_s: list[float] = []  # realtime: how late each tick went out after its instant
         self._log: list = []   # (frame or message, simulated time) waiting for flush_log
         self.answer_walls: list[float] = []
-        self.timing: list[TickTiming] = []    # realtime: one per tick (timing.csv)
+        self.timing: list[TickTiming] = []    # realtime: one per tick (timing.csv, the *_ms summaries)
         self._recent_ticks: dict[int, TickTiming] = {}  # the last ticks by time_usec, for their answers
         self._spin_lead: float | None = None  # realtime: wall s before the coming instant its final spin began
         self._last_tick_wall: float | None = None
@@ -528,18 +526,17 @@ class PlantEmulator:
             prepared = None
             if tick and not clock.lockstep:
                 self._last_tick_wall = time.perf_counter()
-                self.tick_late_s.append(self._last_tick_wall - clock.wall_of(t))
                 self._answer_due_until = self._last_tick_wall + self.opt.rt_spin_s if self.opt.rt_spin_s > 0 else None
                 self._answer_in = False
-                self.timing.append(TickTiming(t, self._last_tick_wall, self.tick_late_s[-1], self._spin_lead))
+                self.timing.append(TickTiming(t, self._last_tick_wall, self._last_tick_wall - clock.wall_of(t),
+                                              self._spin_lead))
                 self._recent_ticks[mav.time_to_usec(t)] = self.timing[-1]
                 if len(self._recent_ticks) > 64:
                     self._recent_ticks.pop(next(iter(self._recent_ticks)))
             self.costs.lap("sensors")
             self.publish(encoded, t)
             if tick and not clock.lockstep:
-                self.publish_s.append(time.perf_counter() - self._last_tick_wall)
-                self.timing[-1].publish = self.publish_s[-1]
+                self.timing[-1].publish = time.perf_counter() - self._last_tick_wall
                 if opt.rehearse_s is not None:
                     self.rehearse(())  # the answer's receive path again: sending the readings evicted it
             if clock.lockstep:
@@ -608,8 +605,9 @@ class PlantEmulator:
             jit = timing_summary(period_jitter(self.answer_walls[1:], period_wall))
             stats.update(lat.as_dict("latency"))
             stats.update(jit.as_dict("jitter"))
-            stats.update(timing_summary(self.publish_s).as_dict("publish"))
-            stats.update(timing_summary(self.tick_late_s[1:]).as_dict("tick_late"))
+            stats.update(timing_summary([tick.publish for tick in self.timing if tick.publish is not None])
+                         .as_dict("publish"))
+            stats.update(timing_summary([tick.late for tick in self.timing[1:]]).as_dict("tick_late"))
             stats["control_period_wall_s"] = period_wall
             write_timing_csv(out / "timing.csv", self.timing, period_wall)
         if self.costs.enabled:
