@@ -1,5 +1,7 @@
 import pymap3d
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hil.geodesy import GeoOrigin, to_geodetic, to_local
 
@@ -42,3 +44,12 @@ def test_warm_start_from_the_previous_fix_gives_the_same_point():
     cold = to_geodetic(3000.7, 3001.2, origin)
     warm = to_geodetic(3000.7, 3001.2, origin, guess=prev)
     assert abs(cold[0] - warm[0]) < 1e-11 and abs(cold[1] - warm[1]) < 1e-11
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(-80.0, 80.0), st.floats(-179.0, 179.0), st.floats(-0.2, 0.2), st.floats(-0.2, 0.2))
+def test_to_local_is_pymap3d_geodetic2ned_bit_for_bit(lat0, lon0, dlat, dlon):
+    # to_local keeps the origin's ECEF position between calls: the result must not change by one bit
+    origin = GeoOrigin(lat0, lon0)
+    n, e, _d = pymap3d.geodetic2ned(lat0 + dlat, lon0 + dlon, 0.0, lat0, lon0, 0.0)
+    assert to_local(lat0 + dlat, lon0 + dlon, origin) == (float(n), float(e))
