@@ -18,6 +18,8 @@ from __future__ import annotations
 import collections
 import os
 import socket
+import struct
+import sys
 import time
 
 import can
@@ -52,21 +54,82 @@ def default_bus_spec() -> str:
     return f"socketcan:{DEFAULT_SOCKETCAN_INTERFACE}" if socketcan_available() else "udp_multicast"
 
 
+# Linux socket filter (classic BPF): drop a UDP datagram whose source port is K, accept any other.
+# A UDP socket's filter sees the datagram from its UDP header on, so the source port is the half-word
+# at offset 0.
+_SO_ATTACH_FILTER = 26
+_BPF_LD_H_ABS, _BPF_JEQ_K, _BPF_RET_K = 0x28, 0x15, 0x06
+
+
+def _drop_source_port_filter(port: int) -> tuple[bytes, object]:
+    """`struct sock_fprog` for SO_ATTACH_FILTER, and the buffer it points to (keep it alive until
+    the setsockopt call returns; the kernel copies the program)."""
+    import ctypes
+    import struct
+
+    program = [(_BPF_LD_H_ABS, 0, 0, 0),         # A = UDP source port
+               (_BPF_JEQ_K, 0, 1, port),          # A == port ? next : skip one
+               (_BPF_RET_K, 0, 0, 0),             # drop
+               (_BPF_RET_K, 0, 0, 0xFFFFFFFF)]    # accept the whole datagram
+    code = ctypes.create_string_buffer(b"".join(struct.pack("HBBI", *insn) for insn in program))
+    return struct.pack("HL", len(program), ctypes.addressof(code)), code
+
+
 class EchoFreeUdpMulticastBus(UdpMulticastBus):
     """python-can's udp_multicast bus without the loop-back of its own frames.
 
-    Multicast loop-back delivers every datagram we send to our own socket too; we remember the packed
-    bytes of what we sent (each stamped with a unique send time) and drop them when they come back.
-    `own_frames_dropped` counts them."""
+    Multicast loop-back hands every datagram sent to the group to every member socket on the host, the
+    sender's own included. Two ways to keep a process from seeing its own frames (`echo_filter` says
+    which one is in use):
+
+    - ``"kernel"`` (Linux): frames go out, packed by python-can, from a second socket with a port of
+      its own, and a socket filter on the receiving socket drops datagrams from that port in the
+      kernel, so the process is never woken for them (a lockstep tick sends 3-6 frames, and each echo
+      cost a wake-up, a `recvmsg` and a look-up, about 15-20 us);
+    - ``"userspace"`` (elsewhere, or where the filter cannot be attached, or with
+      ``kernel_echo_filter=False``): python-can's own socket sends, we remember the packed bytes of
+      what we sent (each stamped with a unique send time) and drop them when they come back;
+      `own_frames_dropped` counts them.
+
+    Frames from other python-can udp_multicast programs (sent from the group's port) arrive either way."""
 
     _MEMORY = 4096
 
-    def __init__(self, *args, **kwargs):
+    def __init__(self, *args, kernel_echo_filter: bool = True, **kwargs):
         super().__init__(*args, **kwargs)
         self._sent: collections.Counter = collections.Counter()
         self._sent_order: collections.deque = collections.deque()
         self._last_stamp = 0.0
         self.own_frames_dropped = 0
+        self._tx: socket.socket | None = None
+        self.echo_filter = "kernel" if kernel_echo_filter and self._attach_echo_filter() else "userspace"
+
+    def _attach_echo_filter(self) -> bool:
+        """Open the sending socket and filter its port out of the receiving one; False (nothing
+        changed) where the system or python-can's internals do not allow it."""
+        multicast = self._multicast
+        rx = getattr(multicast, "_socket", None)
+        destination = getattr(multicast, "_send_destination", None)
+        if rx is None or destination is None or not sys.platform.startswith("linux"):
+            return False
+        tx = None
+        try:
+            tx = socket.socket(rx.family, socket.SOCK_DGRAM)
+            hops = struct.pack("@I", multicast.hop_limit)
+            if rx.family == socket.AF_INET6:
+                tx.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_HOPS, hops)
+                tx.bind(("::", 0))
+            else:
+                tx.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, hops)
+                tx.bind(("", 0))
+            fprog, _code = _drop_source_port_filter(tx.getsockname()[1])
+            rx.setsockopt(socket.SOL_SOCKET, _SO_ATTACH_FILTER, fprog)
+        except (OSError, AttributeError, ValueError):
+            if tx is not None:
+                tx.close()
+            return False
+        self._tx, self._tx_destination = tx, destination
+        return True
 
     @staticmethod
     def _pack(msg: can.Message, stamp: float) -> bytes:
@@ -78,6 +141,15 @@ class EchoFreeUdpMulticastBus(UdpMulticastBus):
             error_state_indicator=msg.error_state_indicator, channel=msg.channel))
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self._tx is not None:
+            data = pack_message(msg)
+            try:
+                sent = self._tx.sendto(data, self._tx_destination)
+            except OSError as exc:
+                raise can.CanOperationError(f"udp_multicast: sending a frame failed ({exc})") from exc
+            if sent < len(data):
+                raise can.CanOperationError("udp_multicast: a frame was sent only in part")
+            return
         stamp = max(time.time(), self._last_stamp + 1e-6)
         self._last_stamp = stamp
         data = self._pack(msg, stamp)
@@ -92,11 +164,14 @@ class EchoFreeUdpMulticastBus(UdpMulticastBus):
 
     def rehearse(self, msg: can.Message) -> None:
         """The code `send` and `recv` run for `msg`, without any I/O or change of state: the frame packed
-        as `send` packs it, looked up among our own frames and unpacked as `recv` unpacks it. Realtime
-        loops call it (through `rehearse_frame`) just before a frame is due, so that this code is in the
-        CPU caches when the frame comes (docs/bench.md, cache warming)."""
-        data = self._pack(msg, time.time())
-        self._sent.get(data)
+        as `send` packs it, looked up among our own frames (userspace filter) and unpacked as `recv`
+        unpacks it. Realtime loops call it (through `rehearse_frame`) just before a frame is due, so
+        that this code is in the CPU caches when the frame comes (docs/bench.md, cache warming)."""
+        if self._tx is not None:
+            data = pack_message(msg)
+        else:
+            data = self._pack(msg, time.time())
+            self._sent.get(data)
         unpack_message(data, replace={"timestamp": 0.0}, check=True)
 
     def _recv_internal(self, timeout):
@@ -104,7 +179,7 @@ class EchoFreeUdpMulticastBus(UdpMulticastBus):
         if not result:
             return None, False
         data, _, timestamp = result
-        if self._sent.get(data):
+        if self._sent and self._sent.get(data):
             self._sent[data] -= 1
             if self._sent[data] <= 0:
                 del self._sent[data]
@@ -115,6 +190,12 @@ class EchoFreeUdpMulticastBus(UdpMulticastBus):
         except Exception:
             return None, False  # not a python-can datagram: ignore, as a CAN controller ignores noise
         return msg, False
+
+    def shutdown(self) -> None:
+        if self._tx is not None:
+            self._tx.close()
+            self._tx = None
+        super().shutdown()
 
 
 def rehearse_frame(bus: can.BusABC, msg: can.Message) -> None:

@@ -62,21 +62,48 @@ def test_virtual_bus_between_two_handles():
         b.shutdown()
 
 
-def test_udp_multicast_drops_own_frames_only():
+@pytest.mark.parametrize("kernel_filter", [True, False], ids=["kernel-filter", "userspace-filter"])
+def test_udp_multicast_drops_own_frames_only(kernel_filter):
     port = random_port()
-    a, b = hbus.open_bus(f"udp_multicast:{port}"), hbus.open_bus(f"udp_multicast:{port}")
+    a = hbus.EchoFreeUdpMulticastBus(channel=hbus.MULTICAST_GROUP, port=port, hop_limit=1,
+                                     kernel_echo_filter=kernel_filter)
+    b = hbus.open_bus(f"udp_multicast:{port}")
     try:
+        # Linux: the own frames never reach the socket; elsewhere they are recognised and dropped
+        expected = "kernel" if kernel_filter and sys.platform.startswith("linux") else "userspace"
+        assert a.echo_filter == expected
         msg = can.Message(arbitration_id=0x09F11220, is_extended_id=True, data=b"\x02" * 8)
         a.send(msg)
         a.send(msg)  # identical frame twice: both must reach b, neither may come back to a
         assert b.recv(1.0) is not None and b.recv(1.0) is not None
         assert a.recv(0.2) is None
-        assert a.own_frames_dropped == 2
+        assert a.own_frames_dropped == (0 if expected == "kernel" else 2)
         b.send(msg)
-        assert a.recv(1.0) is not None
+        got = a.recv(1.0)
+        assert got is not None and bytes(got.data) == b"\x02" * 8
+        assert abs(got.timestamp - time.time()) < 1.0  # the kernel's receive stamp, on time.time()'s clock
     finally:
         a.shutdown()
         b.shutdown()
+
+
+def test_udp_multicast_talks_with_plain_python_can_programs():
+    # a python-can program of the user's (can.viewer, a script) on the same group sends from the
+    # group's port: the kernel filter must not drop it, and it must hear us
+    port = random_port()
+    ours = hbus.open_bus(f"udp_multicast:{port}")
+    plain = can.Bus(interface="udp_multicast", channel=hbus.MULTICAST_GROUP, port=port, hop_limit=1)
+    try:
+        plain.send(can.Message(arbitration_id=0x123, is_extended_id=False, data=b"\x01"))
+        got = ours.recv(1.0)
+        assert got is not None and got.arbitration_id == 0x123
+        ours.send(can.Message(arbitration_id=0x456, is_extended_id=False, data=b"\x02"))
+        seen = [plain.recv(1.0), plain.recv(0.2)]  # its own frame comes back to it, then ours
+        assert 0x456 in [m.arbitration_id for m in seen if m is not None]
+        assert ours.recv(0.2) is None
+    finally:
+        ours.shutdown()
+        plain.shutdown()
 
 
 RECEIVER = textwrap.dedent("""
