@@ -7,8 +7,9 @@
    per-tick cost split of each process (encode, send, receive = waiting for the other side, decode,
    control, model, sensors, log), from both programs' ``--profile-costs``.
 2. Realtime at 20 Hz (seed route with dt 0.05 s, 20 Hz control) for ``--duration`` seconds:
-   sensor-to-setpoint latency p50/p99 (plant publishes the tick -> the HIL_ACTUATOR_CONTROLS for it is
-   back) and control-period jitter p50/p99 (|period - 50 ms| of the setpoints arriving at the plant),
+   sensor-to-setpoint latency p50/p99 (plant publishes the tick -> the HIL_ACTUATOR_CONTROLS for it
+   arrives at the plant's socket, by the kernel's receive stamp) and control-period jitter p50/p99
+   (|period - 50 ms| of those arrivals), the plant's own delay from that stamp to the answer parsed,
    beside the raw loopback UDP round trip between two processes measured in the same run, how late
    the plant itself sent its ticks (a late tick is the machine's stall, not the wire's), how soon the
    autopilot had its orders ready, and from the plant's per-tick timing.csv the jitter's p90/p95 and
@@ -167,6 +168,11 @@ def realtime_bench(out: pathlib.Path, duration: float, rt_priority: int, extra: 
         print(f"  {'control-period jitter |T - 50 ms|':<38}{metrics['jitter_p50_ms']:9.3f}"
               f"{metrics['jitter_p99_ms']:9.3f}{metrics['jitter_max_ms']:9.3f}")
         plant = json.loads((out / "plant_stats.json").read_text())
+        if plant.get("answer_parse_samples"):
+            print(f"  {'plant: answer arrived -> parsed':<38}{plant['answer_parse_p50_ms']:9.3f}"
+                  f"{plant['answer_parse_p99_ms']:9.3f}{plant['answer_parse_max_ms']:9.3f}")
+        if plant.get("answers_not_stamped"):
+            print(f"  ({plant['answers_not_stamped']} answers had no kernel stamp: for them, arrival = parsed)")
         print(f"  {'plant tick lateness (its own pacing)':<38}{plant['tick_late_p50_ms']:9.3f}"
               f"{plant['tick_late_p99_ms']:9.3f}{plant['tick_late_max_ms']:9.3f}")
         pilot = json.loads((out / "autopilot_stats.json").read_text())

@@ -166,6 +166,35 @@ def period_jitter(instants: Sequence[float], period: float) -> list[float]:
     return [abs((b - a) - period) for a, b in zip(instants, instants[1:])]
 
 
+# Linux ioctl: the kernel's receive time stamp (struct timespec, CLOCK_REALTIME) of the last datagram
+# read from a socket; it turns stamping on for the socket at the first call
+_SIOCGSTAMPNS = 0x8907
+
+
+def kernel_receive_wall(sock) -> float | None:
+    """When the last datagram read from `sock` arrived in the kernel, on the `time.perf_counter` clock
+    (the realtime stamp minus the current realtime-monotonic offset); None where the system cannot say
+    (not Linux, or stamping was off when that datagram came: the first call turns it on)."""
+    import fcntl
+    import struct
+    import time
+
+    try:
+        raw = fcntl.ioctl(sock.fileno(), _SIOCGSTAMPNS, bytes(16))
+    except (OSError, ValueError):
+        return None
+    sec, nsec = struct.unpack("qq", raw)
+    return realtime_to_wall(sec + nsec * 1e-9)
+
+
+def realtime_to_wall(stamp: float) -> float:
+    """A CLOCK_REALTIME stamp (`time.time`'s clock, as the kernel stamps datagrams and CAN frames) on
+    the `time.perf_counter` clock, through the offset between the two read now."""
+    import time
+
+    return stamp - (time.time() - time.perf_counter())
+
+
 def set_realtime_priority(priority: int) -> str:
     """Ask the OS to schedule this process SCHED_FIFO at `priority` (1-99) so that a datagram wakes it
     at once instead of after the time slice of whatever else runs on the core (a real HIL bench runs

@@ -25,8 +25,11 @@ Clock modes (`hil.clock`), one loop:
   sleeping, for the last 2 ms): heading frames (127251, 127250) first, since the autopilot's tick is
   slaved to the heading, then the other CAN frames, then MAVLink. The plant measures
   sensor-to-setpoint latency (wall instant the tick is due and its first frame is about to be sent ->
-  HIL_ACTUATOR_CONTROLS for that tick received and parsed, which the autopilot sends after its CAN
-  orders) and control-period jitter (spacing of the received HIL_ACTUATOR_CONTROLS).
+  arrival of the HIL_ACTUATOR_CONTROLS for that tick, which the autopilot sends after its CAN orders)
+  and control-period jitter (spacing of those arrivals). The arrival is the kernel's receive stamp of
+  the datagram (`hil.clock.kernel_receive_wall`, Linux), so the plant's own delay in reading and
+  parsing it, recorded apart as the parse delay, is not counted against the autopilot; without a
+  stamp, the instant it was parsed stands in (`answer_samples`).
 
 Realtime rehearsal (cache warming, as in the autopilot: docs/bench.md): ``--rehearse-ms`` (default
 2 ms) before each instant the plant runs, once and with no effect, the code of what comes next: the
@@ -60,7 +63,7 @@ from dataclasses import dataclass
 import can
 
 from hil.bus import open_bus, rehearse_frame
-from hil.clock import IdleCollector, make_clock, wait_readable, period_jitter, timing_summary
+from hil.clock import IdleCollector, kernel_receive_wall, make_clock, timing_summary, wait_readable
 from hil.codecs import CodecError
 from hil.codecs import mavlink as mav
 from hil.codecs import nmea2000 as n2k
@@ -90,14 +93,40 @@ _RT_SPIN_BEFORE_TICK_S = 0.002
 
 @dataclass
 class TickTiming:
-    """Realtime: the wall-clock record of one tick (seconds; timing.csv in ms)."""
+    """Realtime: the wall-clock record of one tick (seconds on the `time.perf_counter` clock;
+    timing.csv in ms)."""
     t: float                      # simulated time of the tick
-    wall: float                   # perf_counter when its first frame was about to be sent
+    wall: float                   # when its first frame was about to be sent
     late: float                   # how late that was after the tick's instant
     spin_lead: float | None       # how long before the instant the final spin to it began
     publish: float | None = None  # sending the tick's readings
-    latency: float | None = None  # sensor-to-setpoint latency of its answer
-    answer_wall: float | None = None  # perf_counter when the answer was in
+    answer_wire: float | None = None  # when its answer (HIL_ACTUATOR_CONTROLS) arrived in the kernel
+    answer_parsed: float | None = None  # when the plant had that answer parsed
+
+    @property
+    def answer_arrival(self) -> float | None:
+        """The answer's arrival on the wire: the kernel's stamp, else (no stamp) when it was parsed."""
+        return self.answer_wire if self.answer_wire is not None else self.answer_parsed
+
+
+def answer_samples(ticks: list[TickTiming], period_wall: float) -> list[tuple]:
+    """Per tick: (sensor-to-setpoint latency, control-period jitter, parse delay), seconds, None where
+    not defined. Latency: the tick's readings about to be sent -> its answer's arrival; jitter:
+    |spacing of that arrival and the last answered tick's - the control period|; parse delay: the
+    answer's kernel stamp -> parsed by the plant (the plant's own share, not the autopilot's)."""
+    out, last = [], None
+    for tick in ticks:
+        arrival = tick.answer_arrival
+        latency = jitter = parse = None
+        if arrival is not None:
+            latency = arrival - tick.wall
+            if last is not None:
+                jitter = abs(arrival - last - period_wall)
+            last = arrival
+            if tick.answer_wire is not None and tick.answer_parsed is not None:
+                parse = tick.answer_parsed - tick.answer_wire
+        out.append((latency, jitter, parse))
+    return out
 
 
 @dataclass
@@ -170,15 +199,14 @@ class PlantEmulator:
         self.stats = Counter()
         self.costs = PhaseTimer(options.profile_costs)
         self.gc = IdleCollector()  # realtime only: garbage collected after the answer, not during a tick
-        self.latencies: list[float] = []
         self._log: list = []   # (frame or message, simulated time) waiting for flush_log
-        self.answer_walls: list[float] = []
         self.timing: list[TickTiming] = []    # realtime: one per tick (timing.csv, the *_ms summaries)
         self._recent_ticks: dict[int, TickTiming] = {}  # the last ticks by time_usec, for their answers
         self._spin_lead: float | None = None  # realtime: wall s before the coming instant its final spin began
         self._last_tick_wall: float | None = None
         self._answer_due_until: float | None = None
         self._answer_in = False
+        self._mav_buffer_was_empty = False  # drain: no MAVLink bytes were pending before the last recv
         self._latest_fix = None
         self._last_gnss = ((0.0, 0.0), {"vn_mps": 0.0, "ve_mps": 0.0})
         self.ticks_done = 0
@@ -200,6 +228,7 @@ class PlantEmulator:
         self.can_log = CandumpWriter(out / "can.log", channel=(arg or "vcan0") if kind == "socketcan" else "can0")
         self.tlog = TlogWriter(out / "mavlink.tlog")
         self._fds = [self.mav.conn.port.fileno(), self.bus.fileno()]
+        kernel_receive_wall(self.mav.conn.port)  # turns the kernel's receive stamps on
         # An NMEA 2000 device claims its address at power-up and answers ISO requests for the claim
         # (the plant plays the steering gear, so its NAME says rudder, class steering).
         self.claimer = n2k.AddressClaimer(n2k.IsoName(unique_number=0x5A17 + self.opt.plant_address,
@@ -245,10 +274,13 @@ class PlantEmulator:
         self._log.extend((msg, t) for msg, _buf in packets)
 
     def _geodetic(self, north: float, east: float) -> tuple[float, float]:
+        """lat/lon of a local position; the last one answered again at once, and the Newton solve
+        started from it (a ship moves a metre a tick: two steps instead of four or five)."""
         key = (north, east)
         if self._latest_fix is not None and self._latest_fix[0] == key:
             return self._latest_fix[1]
-        latlon = to_geodetic(north, east, self.scenario.origin)
+        guess = self._latest_fix[1] if self._latest_fix is not None else None
+        latlon = to_geodetic(north, east, self.scenario.origin, guess)
         self._latest_fix = (key, latlon)
         return latlon
 
@@ -332,18 +364,21 @@ class PlantEmulator:
             self.mav_orders = orders
             self.last_answer_usec = int(msg.time_usec)
             if not self.clock.lockstep:
-                wall = time.perf_counter()
+                parsed = time.perf_counter()
+                # the kernel's stamp is this message's only if it was the first of the datagram read
+                # last (pymavlink parses a datagram's messages one call at a time)
+                wire = kernel_receive_wall(self.mav.conn.port) if self._mav_buffer_was_empty else None
+                self.stats["answers_kernel_stamped" if wire is not None else "answers_not_stamped"] += 1
                 self._answer_packet = msg.get_msgbuf()
                 self._answer_due_until = None
                 self._answer_in = True
-                self.answer_walls.append(wall)
                 # the tick answered: by its time stamp when the autopilot takes its time from MAVLink,
                 # else (its own clock) the latest tick
                 tick = self._recent_ticks.pop(int(msg.time_usec), None) or (self.timing[-1] if self.timing else None)
-                if tick is not None:
-                    self.latencies.append(wall - tick.wall)
-                    if tick.answer_wall is None:
-                        tick.latency, tick.answer_wall = wall - tick.wall, wall
+                if tick is not None and tick.answer_parsed is None:
+                    tick.answer_wire, tick.answer_parsed = wire, parsed
+                else:
+                    self.stats["answers_extra"] += 1  # a second answer to a tick: logged, not timed
             if self.opt.orders == "mavlink":
                 self.rudder_order, self.rpm_order = orders.rudder_order_rad, orders.rpm_order
         elif mtype == "NAV_CONTROLLER_OUTPUT":
@@ -387,7 +422,9 @@ class PlantEmulator:
         got = bool(ready)  # something arrived (maybe only our own multicast echo, dropped by the bus)
         while ready:
             if self._fds[0] in ready:
+                parser = self.mav.conn.mav
                 while True:
+                    self._mav_buffer_was_empty = parser.buf_len() == 0
                     msg = self.mav.conn.recv_msg()
                     if msg is None:
                         break
@@ -601,10 +638,11 @@ class PlantEmulator:
                  "can_stats": dict(self.profile.stats)}
         if not self.clock.lockstep:
             period_wall = self.scenario.control_period_s / self.clock.speed
-            lat = timing_summary(self.latencies[1:])
-            jit = timing_summary(period_jitter(self.answer_walls[1:], period_wall))
-            stats.update(lat.as_dict("latency"))
-            stats.update(jit.as_dict("jitter"))
+            # the first answer waited for the autopilot's start: left out of the summaries
+            samples = [row for row in answer_samples(self.timing, period_wall) if row[0] is not None][1:]
+            stats.update(timing_summary([lat for lat, _j, _p in samples]).as_dict("latency"))
+            stats.update(timing_summary([j for _l, j, _p in samples[1:]]).as_dict("jitter"))
+            stats.update(timing_summary([p for _l, _j, p in samples if p is not None]).as_dict("answer_parse"))
             stats.update(timing_summary([tick.publish for tick in self.timing if tick.publish is not None])
                          .as_dict("publish"))
             stats.update(timing_summary([tick.late for tick in self.timing[1:]]).as_dict("tick_late"))
@@ -617,20 +655,17 @@ class PlantEmulator:
 
 def write_timing_csv(path: pathlib.Path, ticks: list[TickTiming], period_wall: float) -> None:
     """Realtime: one row per tick, the figures behind the latency and jitter summaries (docs/bench.md):
-    how late the tick's readings went out after its instant, how long sending them took, the
-    sensor-to-setpoint latency of its answer, |answer spacing - control period| against the last
-    answer that came (both blank where no answer to that tick came), and how long before the instant
-    the plant was done with the last step and began its final spin to it (negative: it was still busy,
-    or not running, at the instant)."""
-    last_answer = None
+    the tick's wall instant on the machine's monotonic clock (`wall_s`, CLOCK_MONOTONIC as
+    `time.perf_counter` on Linux, to line ticks up with other traces), how late its readings went out
+    after its instant, how long sending them took, the sensor-to-setpoint latency of its answer and
+    the control-period jitter against the last answered tick (`answer_samples`; both blank where no
+    answer to that tick came), the plant's own delay from the answer's kernel stamp to having it
+    parsed, and how long before the instant the plant was done with the last step and began its final
+    spin to it (negative: it was still busy, or not running, at the instant)."""
     with path.open("w", newline="") as f:
         out = csv.writer(f)
-        out.writerow(["t_s", "tick_late_ms", "publish_ms", "latency_ms", "jitter_ms", "spin_lead_ms"])
-        for tick in ticks:
-            jitter = None
-            if tick.answer_wall is not None:
-                if last_answer is not None:
-                    jitter = abs(tick.answer_wall - last_answer - period_wall)
-                last_answer = tick.answer_wall
-            out.writerow([f"{tick.t:.3f}"] + ["" if v is None else f"{1000.0 * v:.4f}"
-                                              for v in (tick.late, tick.publish, tick.latency, jitter, tick.spin_lead)])
+        out.writerow(["t_s", "wall_s", "tick_late_ms", "publish_ms", "latency_ms", "jitter_ms", "parse_ms",
+                      "spin_lead_ms"])
+        for tick, (latency, jitter, parse) in zip(ticks, answer_samples(ticks, period_wall)):
+            out.writerow([f"{tick.t:.3f}", f"{tick.wall:.6f}"] + ["" if v is None else f"{1000.0 * v:.4f}"
+                          for v in (tick.late, tick.publish, latency, jitter, parse, tick.spin_lead)])

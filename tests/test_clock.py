@@ -2,11 +2,14 @@
 timing statistics are right on hand-computed samples."""
 
 import math
+import socket
+import sys
 import time
 
 import pytest
 
-from hil.clock import LockstepClock, PacedClock, make_clock, percentile, period_jitter, timing_summary
+from hil.clock import (LockstepClock, PacedClock, kernel_receive_wall, make_clock, percentile, period_jitter,
+                       realtime_to_wall, timing_summary)
 
 
 def test_lockstep_clock_never_reads_or_waits_on_the_wall_clock(monkeypatch):
@@ -113,3 +116,30 @@ def test_idle_collector_turns_automatic_collection_off_and_collects_cycles_when_
         collector.stop()
         gc.unfreeze()
     assert gc.isenabled()                  # stop() gives the automatic collector back
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SIOCGSTAMPNS is Linux's")
+def test_kernel_receive_stamp_is_the_arrival_not_the_read():
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        rx.bind(("127.0.0.1", 0))
+        kernel_receive_wall(rx)  # the first call turns stamping on
+        sent = time.perf_counter()
+        tx.sendto(b"x", rx.getsockname())
+        time.sleep(0.05)  # the datagram waits in the socket; its stamp must not move with the read
+        rx.recv(16)
+        read = time.perf_counter()
+        arrived = kernel_receive_wall(rx)
+        assert arrived is not None
+        assert sent - 0.002 <= arrived <= sent + 0.02   # near the send (allowing clock-offset noise)
+        assert read - arrived >= 0.03                   # well before the read
+    finally:
+        rx.close()
+        tx.close()
+
+
+def test_realtime_to_wall_maps_time_time_onto_perf_counter():
+    now_wall, now_real = time.perf_counter(), time.time()
+    assert realtime_to_wall(now_real) == pytest.approx(now_wall, abs=0.002)
+    assert realtime_to_wall(now_real - 1.5) == pytest.approx(now_wall - 1.5, abs=0.002)

@@ -10,6 +10,7 @@ CAN (python-can udp_multicast on a private port per run), on a short scenario wr
 import csv
 import json
 import math
+import sys
 
 import cantools
 import pytest
@@ -20,6 +21,7 @@ from hil.logs import read_candump, read_tlog
 from hil.records import read_states_csv
 from hil.report import states_from_logs
 from hil.runner import run_over_wire
+from plant_emulator.emulator import TickTiming, answer_samples
 from hil.scenario import load_scenario
 
 pytestmark = pytest.mark.slow
@@ -199,6 +201,13 @@ def test_realtime_smoke_orders_flow_and_states_advance(tmp_path):
     assert min(latencies) > 0
     assert max(latencies[1:]) == pytest.approx(metrics["latency_max_ms"], abs=1e-3)
     assert max(jitters[1:]) == pytest.approx(metrics["jitter_max_ms"], abs=1e-3)
+    # on Linux every answer carries the kernel's receive stamp: latency ends at the arrival, and the
+    # plant's own parse delay after it is recorded apart (never negative)
+    plant = json.loads((tmp_path / "rt" / "plant_stats.json").read_text())
+    if sys.platform.startswith("linux"):
+        assert plant.get("answers_kernel_stamped", 0) >= len(latencies) and not plant.get("answers_not_stamped")
+        parses = [float(r["parse_ms"]) for r in timing if r["parse_ms"]]
+        assert len(parses) == len(latencies) and min(parses) >= 0.0
 
 
 def test_lockstep_with_mavlink_sensors_and_orders_also_equals_the_in_process_run(lockstep_runs, tmp_path):
@@ -258,3 +267,18 @@ def test_both_programs_claim_their_nmea2000_address_on_the_bus(lockstep_runs):
     assert claims[0x10].device_function == n2k.DEVICE_FUNCTION_RUDDER      # the plant plays the gear
     assert claims[0x20].device_function == n2k.DEVICE_FUNCTION_AUTOPILOT
     assert claims[0x10].to_int() != claims[0x20].to_int()
+
+
+def test_answer_samples_take_the_kernel_arrival_and_fall_back_to_the_parse_time():
+    period = 0.05
+    ticks = [TickTiming(0.00, 10.000, 0.0, 0.002, answer_wire=10.0010, answer_parsed=10.0012),
+             TickTiming(0.05, 10.050, 0.0, 0.002, answer_wire=10.0515, answer_parsed=10.0530),
+             TickTiming(0.10, 10.100, 0.0, 0.002),                                   # no answer
+             TickTiming(0.15, 10.150, 0.0, 0.002, answer_parsed=10.1520)]            # no stamp
+    (l0, j0, p0), (l1, j1, p1), (l2, j2, p2), (l3, j3, p3) = answer_samples(ticks, period)
+    assert l0 == pytest.approx(0.0010) and j0 is None and p0 == pytest.approx(0.0002)
+    # the plant parsing late (1.5 ms after arrival) adds nothing to the autopilot's latency or jitter
+    assert l1 == pytest.approx(0.0015) and j1 == pytest.approx(0.0005) and p1 == pytest.approx(0.0015)
+    assert (l2, j2, p2) == (None, None, None)
+    # spacing against the last answered tick (two periods back): 0.1005 s -> 0.0505 s off one period
+    assert l3 == pytest.approx(0.0020) and j3 == pytest.approx(abs(10.1520 - 10.0515 - period)) and p3 is None
