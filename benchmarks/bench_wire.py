@@ -21,7 +21,9 @@
    ``--no-rehearse``), and a table of them, so what the defaults buy is measured on the same machine
    in the same minutes (docs/bench.md, Benchmark).
 
-The figures depend on the machine and on what else runs on it; the table says the load average.
+The figures depend on the machine and on what else runs on it; the table says the load average,
+and for each realtime run the CPU time the hypervisor took from this virtual machine meanwhile
+(steal time, /proc/stat; 0 on bare metal), which the guest's load average cannot show.
 """
 
 from __future__ import annotations
@@ -51,6 +53,17 @@ while True:
         break
     s.sendto(data, addr)
 """
+
+
+def steal_seconds() -> float | None:
+    """CPU time the hypervisor has taken from this (virtual) machine since boot, all CPUs
+    (/proc/stat `steal`, in USER_HZ ticks); None where the system does not say."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
 
 
 def udp_round_trip(samples: int = 2000, size: int = 64) -> list[float]:
@@ -153,10 +166,12 @@ def realtime_bench(out: pathlib.Path, duration: float, rt_priority: int, extra: 
     path.write_text(variant(SEED.read_text(), dt_s=0.05, control_rate_hz=20.0, duration_s=float(duration)))
     rtt = timing_summary(udp_round_trip())
     flags = (["--rt-priority", str(rt_priority)] if rt_priority else []) + extra
+    steal0 = steal_seconds()
     metrics = run_over_wire(load_scenario(path), path, mode="realtime", speed=1.0, out_dir=out, progress=False,
                             child_args={"plant-emulator": flags, "autopilot": flags + list(pilot_extra)})
     sched = (out / "plant-emulator.stderr").read_text().splitlines()
     sched = next((line.split(": ", 1)[1] for line in sched if "SCHED" in line or "scheduling" in line), "normal scheduling")
+    steal = steal_seconds() - steal0 if steal0 is not None else None
     rtt_after = timing_summary(udp_round_trip())
     tail = jitter_tail(out / "timing.csv")
     if detail:
@@ -184,12 +199,15 @@ def realtime_bench(out: pathlib.Path, duration: float, rt_priority: int, extra: 
         print(f"  jitter p90 {tail['jitter_p90_ms']:.3f} ms, p95 {tail['jitter_p95_ms']:.3f} ms; over 1 ms: "
               f"{tail['over']} of {tail['samples']}, {tail['stalled']} of them next to a tick the plant itself "
               "sent over 0.5 ms late (the machine stalled, not the wire)")
+        if steal is not None:
+            print(f"  steal time during the run: {1000.0 * steal:.0f} ms of CPU taken by the hypervisor "
+                  "(stalls no program here can avoid; 0 on bare metal or a quiet host)")
         late = pilot.get("orders_after_output_instant", 0)
         if pilot.get("output_phase_ms"):
             print(f"  orders sent {pilot['output_phase_ms']:.2f} ms after the heading (fixed output instant); "
                   f"{late} of {pilot['ticks']} ticks were ready only later and sent at once")
     return {**{k: metrics[k] for k in ("latency_p50_ms", "latency_p99_ms", "jitter_p50_ms", "jitter_p99_ms")},
-            "jitter_p95_ms": tail["jitter_p95_ms"]}
+            "jitter_p95_ms": tail["jitter_p95_ms"], "steal_ms": None if steal is None else 1000.0 * steal}
 
 
 def main(argv=None) -> int:
