@@ -100,14 +100,14 @@ def add_runtime_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--spin-polls", type=spin_polls_arg, default=None, metavar="N|auto",
                    help="lockstep: non-blocking polls before each blocking wait (default auto: "
                         f"{LOCKSTEP_SPIN_POLLS} with 2 or more CPUs, 0 on one; 0 = always block at once)")
-    p.add_argument("--rt-spin-ms", type=float, default=None, metavar="MS",
+    p.add_argument("--rt-spin-ms", type=_spin_ms, default=None, metavar="MS",
                    help="realtime: poll without sleeping for MS around the expected next message "
                         "(default 3 for the plant, 2 for the autopilot; 0 = always sleep)")
     p.add_argument("--rehearse-ms", type=_lead_ms, default=2.0, metavar="MS",
                    help="realtime: run the next tick's code once on the last tick's data MS before it is "
                         "due, with no effect, to have it in the CPU caches (default 2)")
     p.add_argument("--no-rehearse", action="store_true", help="realtime: no rehearsal (cache warming)")
-    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
+    p.add_argument("--rt-priority", type=rt_priority_arg, default=0, metavar="N",
                    help="run SCHED_FIFO at priority N (1-99) for low latency in realtime; 0 = normal (default)")
     p.add_argument("--fault-crash-at", type=float, default=None, metavar="T",
                    help="fault injection: crash at simulated time T (bench tests)")
@@ -135,3 +135,15 @@ def milliseconds_arg(accept, expected: str):
 
 
 _lead_ms = milliseconds_arg(lambda ms: 0 < ms < 1000, "more than 0 and under 1000 ms")  # --rehearse-ms
+_spin_ms = milliseconds_arg(lambda ms: 0 <= ms < 1000, "0 to under 1000 ms")  # --rt-spin-ms
+
+
+def rt_priority_arg(text: str) -> int:
+    """argparse type of --rt-priority: 0 (normal scheduling) or a SCHED_FIFO priority 1..99."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a priority 0..99 expected (0 = normal scheduling), got {text!r}") from None
+    if not 0 <= value <= 99:
+        raise argparse.ArgumentTypeError(f"a priority 0..99 expected (0 = normal scheduling), got {text}")
+    return value
