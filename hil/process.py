@@ -68,12 +68,17 @@ def spin_polls_arg(text: str) -> int | None:
     """argparse type of --spin-polls: a count 0..10**6, or ``auto`` (None)."""
     if text.strip().lower() == "auto":
         return None
+    return _bounded_int(text, 0, 1_000_000, "a poll count 0..1000000 or 'auto'")
+
+
+def _bounded_int(text: str, lo: int, hi: int, expected: str) -> int:
+    """An integer flag value in lo..hi, else an argparse error saying `expected`."""
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"a poll count 0..1000000 or 'auto' expected, got {text!r}") from None
-    if not 0 <= value <= 1_000_000:
-        raise argparse.ArgumentTypeError(f"a poll count 0..1000000 or 'auto' expected, got {text}")
+        raise argparse.ArgumentTypeError(f"{expected} expected, got {text!r}") from None
+    if not lo <= value <= hi:
+        raise argparse.ArgumentTypeError(f"{expected} expected, got {text}")
     return value
 
 
@@ -140,10 +145,4 @@ _spin_ms = milliseconds_arg(lambda ms: 0 <= ms < 1000, "0 to under 1000 ms")  # 
 
 def rt_priority_arg(text: str) -> int:
     """argparse type of --rt-priority: 0 (normal scheduling) or a SCHED_FIFO priority 1..99."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"a priority 0..99 expected (0 = normal scheduling), got {text!r}") from None
-    if not 0 <= value <= 99:
-        raise argparse.ArgumentTypeError(f"a priority 0..99 expected (0 = normal scheduling), got {text}")
-    return value
+    return _bounded_int(text, 0, 99, "a priority 0..99 (0 = normal scheduling)")

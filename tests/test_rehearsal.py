@@ -194,8 +194,8 @@ def test_spin_polls_resolution(requested, lockstep, cpus, expected):
     (["--rehearse-ms", "soon"], "--rehearse-ms: milliseconds expected, got 'soon'"),
     (["--rt-spin-ms", "-1"], "--rt-spin-ms: 0 to under 1000 ms expected, got -1"),
     (["--rt-spin-ms", "nan"], "--rt-spin-ms: 0 to under 1000 ms expected, got nan"),
-    (["--rt-priority", "120"], "--rt-priority: a priority 0..99 expected (0 = normal scheduling), got 120"),
-    (["--rt-priority", "high"], "--rt-priority: a priority 0..99 expected (0 = normal scheduling), got 'high'"),
+    (["--rt-priority", "120"], "--rt-priority: a priority 0..99 (0 = normal scheduling) expected, got 120"),
+    (["--rt-priority", "high"], "--rt-priority: a priority 0..99 (0 = normal scheduling) expected, got 'high'"),
 ])
 def test_bad_timing_flags_are_named(program, flag, needle):
     res = subprocess.run([sys.executable, "-m", program, *flag], capture_output=True, text=True, timeout=30)
