@@ -37,6 +37,10 @@ tick cost (a PLC's or EtherCAT's synchronous output, here phase-locked to the he
 later leave at once and are counted (``orders_after_output_instant``); the wait polls the clock,
 never sleeps. ``--output-phase-ms 0`` sends as soon as ready. Lockstep never holds.
 
+Start-up: until the first heading comes in, a HEARTBEAT every 0.25 s of wall time (then once per
+simulated second, as above), so a plant-emulator or ground station started after the autopilot finds
+it at once: the programs may be started in either order.
+
 SIGINT/SIGTERM: a final order (rudder midships, RPM held at the last order) on CAN and MAVLink, logs
 flushed, exit 0. Stdout: ``READY`` once the bus and link are open.
 """
@@ -69,6 +73,7 @@ from autopilot.core import Autopilot, AutopilotConfig, Setpoints
 from autopilot.navigation import Measurements
 
 AUTOPILOT_ADDRESS = 0x20
+_ANNOUNCE_S = 0.25  # HEARTBEAT period (wall seconds) until the first heading comes in
 MAV_SYSTEM = 1
 MISSION_STATE_ACTIVE = 3
 MISSION_STATE_COMPLETE = 5
@@ -505,11 +510,17 @@ class AutopilotService:
                     if now < due + spin:
                         self.drain(0.0)
                         continue
-                if self.drain(1.0):
+                # before the first heading, a HEARTBEAT every _ANNOUNCE_S: a plant (or a ground
+                # station) started after us finds us at once, whichever program started first
+                announcing = self.heading is None
+                wait_s = _ANNOUNCE_S if announcing else 1.0
+                if self.drain(wait_s):
                     quiet_s = 0.0
                 else:
-                    quiet_s += 1.0
-                    if quiet_s in (5.0, 60.0):
+                    if announcing:
+                        self.send_heartbeat()
+                    before, quiet_s = quiet_s, quiet_s + wait_s
+                    if any(before < mark <= quiet_s for mark in (5.0, 60.0)):
                         print(f"autopilot: no sensor data for {quiet_s:.0f} s on {self.opt.bus} / {self.opt.mavlink_url}",
                               file=sys.stderr)
         except Stop as why:

@@ -125,6 +125,38 @@ def test_autopilot_sigterm_sends_a_final_midships_order_and_exits_0(tmp_path):
         bus.shutdown()
 
 
+def test_an_autopilot_started_before_the_plant_keeps_announcing_itself(tmp_path):
+    # a bench started by hand in the "wrong" order: the plant's port opens 1 s after the autopilot
+    # is up, and must still hear a HEARTBEAT within a second (not only the one sent at start-up)
+    from autopilot.config import autopilot_config_to_toml
+    from hil.closed_loop import autopilot_config_from_scenario
+    from hil.codecs.mavlink import MavlinkCodec
+
+    path = write_scenario(tmp_path, duration=5.0)
+    config_path = tmp_path / "autopilot.toml"
+    config_path.write_text(autopilot_config_to_toml(autopilot_config_from_scenario(load_scenario(path))))
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-m", "autopilot", "--config", str(config_path), "--mode", "lockstep",
+                             "--bus", f"udp_multicast:{free_udp6_port()}", "--mavlink", f"udpout:127.0.0.1:{port}"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "READY"
+        time.sleep(1.0)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as plant:
+            plant.bind(("127.0.0.1", port))
+            plant.settimeout(1.0)
+            opened = time.monotonic()
+            data = plant.recv(2048)
+            waited = time.monotonic() - opened
+        types = [msg.get_type() for msg in MavlinkCodec(255, 0).parse(data)]
+        assert "HEARTBEAT" in types and waited < 0.5
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
 @pytest.mark.slow
 def test_a_ground_station_sees_a_surface_boat_with_its_cross_track_error(tmp_path):
     import threading
