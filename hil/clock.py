@@ -15,7 +15,10 @@ Both programs run one loop whatever the mode; only the clock object differs:
 `make_clock(mode, speed)` builds the right one. `percentile`, `timing_summary` and `period_jitter` are
 pure helpers for the latency and jitter figures the bench reports (metrics.json ``*_p50_ms`` /
 ``*_p99_ms``); `wait_readable` (select with optional busy polling) and `set_realtime_priority`
-(SCHED_FIFO) are the two OS-facing helpers both programs use for their waits.
+(SCHED_FIFO) are the two OS-facing helpers both programs use for their waits; `kernel_receive_wall`
+reads when the last datagram on a socket arrived in the kernel (Linux), and `realtime_to_wall` moves
+such a stamp (CLOCK_REALTIME, as python-can's udp_multicast and SocketCAN stamp frames too) onto the
+`perf_counter` clock the loops time themselves with.
 
 Socket time-outs are not clock readings: in lockstep a time-out is only a safety net against a peer
 that has gone, never an input to the simulation.
