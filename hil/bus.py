@@ -65,7 +65,6 @@ def _drop_source_port_filter(port: int) -> tuple[bytes, object]:
     """`struct sock_fprog` for SO_ATTACH_FILTER, and the buffer it points to (keep it alive until
     the setsockopt call returns; the kernel copies the program)."""
     import ctypes
-    import struct
 
     program = [(_BPF_LD_H_ABS, 0, 0, 0),         # A = UDP source port
                (_BPF_JEQ_K, 0, 1, port),          # A == port ? next : skip one

@@ -12,13 +12,14 @@ Both programs run one loop whatever the mode; only the clock object differs:
   spin, because a plain `time.sleep` overshoots by 0.1-1 ms on a loaded Linux box and that would
   show up as control-period jitter.
 
-`make_clock(mode, speed)` builds the right one. `percentile`, `timing_summary` and `period_jitter` are
-pure helpers for the latency and jitter figures the bench reports (metrics.json ``*_p50_ms`` /
-``*_p99_ms``); `wait_readable` (select with optional busy polling) and `set_realtime_priority`
-(SCHED_FIFO) are the two OS-facing helpers both programs use for their waits; `kernel_receive_wall`
-reads when the last datagram on a socket arrived in the kernel (Linux), and `realtime_to_wall` moves
-such a stamp (CLOCK_REALTIME, as python-can's udp_multicast and SocketCAN stamp frames too) onto the
-`perf_counter` clock the loops time themselves with.
+`make_clock(mode, speed)` builds the right one. `percentile` and `timing_summary` are pure helpers
+for the latency and jitter figures the bench reports (metrics.json ``*_p50_ms`` / ``*_p99_ms``; the
+plant computes the samples, `plant_emulator.emulator.answer_samples`); `wait_readable` (select with
+optional busy polling) and `set_realtime_priority` (SCHED_FIFO) are the two OS-facing helpers both
+programs use for their waits; `kernel_receive_wall` reads when the last datagram on a socket arrived
+in the kernel (Linux), and `realtime_to_wall` moves such a stamp (CLOCK_REALTIME, as python-can's
+udp_multicast and SocketCAN stamp frames too) onto the `perf_counter` clock the loops time
+themselves with.
 
 Socket time-outs are not clock readings: in lockstep a time-out is only a safety net against a peer
 that has gone, never an input to the simulation.
@@ -27,6 +28,7 @@ that has gone, never an input to the simulation.
 from __future__ import annotations
 
 import math
+import struct
 import time
 from dataclasses import dataclass
 from typing import Callable, Sequence
@@ -164,11 +166,6 @@ def timing_summary(seconds: Sequence[float]) -> TimingSummary:
     return TimingSummary(len(ms), percentile(ms, 50), percentile(ms, 99), max(ms) if ms else math.nan)
 
 
-def period_jitter(instants: Sequence[float], period: float) -> list[float]:
-    """|actual period - nominal period| for each pair of consecutive instants (seconds)."""
-    return [abs((b - a) - period) for a, b in zip(instants, instants[1:])]
-
-
 # Linux ioctl: the kernel's receive time stamp (struct timespec, CLOCK_REALTIME) of the last datagram
 # read from a socket; it turns stamping on for the socket at the first call
 _SIOCGSTAMPNS = 0x8907
@@ -178,13 +175,11 @@ def kernel_receive_wall(sock) -> float | None:
     """When the last datagram read from `sock` arrived in the kernel, on the `time.perf_counter` clock
     (the realtime stamp minus the current realtime-monotonic offset); None where the system cannot say
     (not Linux, or stamping was off when that datagram came: the first call turns it on)."""
-    import fcntl
-    import struct
-    import time
-
     try:
+        import fcntl  # Unix only
+
         raw = fcntl.ioctl(sock.fileno(), _SIOCGSTAMPNS, bytes(16))
-    except (OSError, ValueError):
+    except (ImportError, OSError, ValueError):
         return None
     sec, nsec = struct.unpack("qq", raw)
     return realtime_to_wall(sec + nsec * 1e-9)
@@ -193,8 +188,6 @@ def kernel_receive_wall(sock) -> float | None:
 def realtime_to_wall(stamp: float) -> float:
     """A CLOCK_REALTIME stamp (`time.time`'s clock, as the kernel stamps datagrams and CAN frames) on
     the `time.perf_counter` clock, through the offset between the two read now."""
-    import time
-
     return stamp - (time.time() - time.perf_counter())
 
 

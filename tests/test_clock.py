@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from hil.clock import (LockstepClock, PacedClock, kernel_receive_wall, make_clock, percentile, period_jitter,
+from hil.clock import (LockstepClock, PacedClock, kernel_receive_wall, make_clock, percentile,
                        realtime_to_wall, timing_summary)
 
 
@@ -79,12 +79,10 @@ def test_make_clock_modes_and_bad_input():
         PacedClock(math.inf)
 
 
-def test_percentiles_and_jitter_by_hand():
+def test_percentiles_and_summaries_by_hand():
     assert percentile([3, 1, 2], 50) == 2
     assert percentile([0, 10], 99) == pytest.approx(9.9)
     assert math.isnan(percentile([], 50))
-    jit = period_jitter([0.0, 0.05, 0.101, 0.149], 0.05)
-    assert jit == pytest.approx([0.0, 0.001, 0.002])
     s = timing_summary([0.001, 0.002, 0.003])
     assert (s.count, s.p50_ms, s.max_ms) == (3, pytest.approx(2.0), pytest.approx(3.0))
     assert s.as_dict("latency")["latency_p50_ms"] == pytest.approx(2.0)
