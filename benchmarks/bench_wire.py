@@ -40,6 +40,16 @@ import tempfile
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+# the bench's goals (docs/bench.md, Benchmark): lockstep >= 100x real time; realtime 20 Hz on loopback
+# latency p99 < 2 ms and jitter p99 < 1 ms; each run prints met or MISSED against them
+GOAL_LOCKSTEP_X = 100.0
+GOAL_LATENCY_P99_MS = 2.0
+GOAL_JITTER_P99_MS = 1.0
+
+
+def verdict(value: float, goal: float, above: bool) -> str:
+    met = value >= goal if above else value < goal
+    return f"{'met' if met else 'MISSED'} ({value:.2f} {'>=' if above else '<'} {goal:g} wanted)"
 SEED = ROOT / "scenarios" / "seed_route.toml"
 
 _ECHO = r"""
@@ -129,6 +139,8 @@ def lockstep_bench(out: pathlib.Path, extra: list[str], detail: bool) -> dict:
         print(f"  stepping loop: {loop_wall:7.2f} s wall -> {sim / loop_wall:6.1f} x real time "
               f"({loop_wall / ticks * 1e6:.0f} us per tick)")
         print(f"  whole run    : {wall:7.2f} s wall -> {sim / wall:6.1f} x real time (with start-up, logs, report)")
+        print(f"  goal {GOAL_LOCKSTEP_X:g}x: stepping loop {verdict(sim / loop_wall, GOAL_LOCKSTEP_X, True)}, "
+              f"whole run {verdict(sim / wall, GOAL_LOCKSTEP_X, True)}")
         phases = ["encode", "send", "receive", "decode", "control", "model", "sensors", "log", "other"]
         print(f"  {'per tick (us)':<16}" + "".join(f"{p:>9}" for p in phases) + f"{'sum':>9}")
         for name, costs in (("plant-emulator", plant), ("autopilot", pilot)):
@@ -206,6 +218,8 @@ def realtime_bench(out: pathlib.Path, duration: float, rt_priority: int, extra: 
         if pilot.get("output_phase_ms"):
             print(f"  orders sent {pilot['output_phase_ms']:.2f} ms after the heading (fixed output instant); "
                   f"{late} of {pilot['ticks']} ticks were ready only later and sent at once")
+        print(f"  goals: latency p99 {verdict(metrics['latency_p99_ms'], GOAL_LATENCY_P99_MS, False)}, "
+              f"jitter p99 {verdict(metrics['jitter_p99_ms'], GOAL_JITTER_P99_MS, False)}")
     return {**{k: metrics[k] for k in ("latency_p50_ms", "latency_p99_ms", "jitter_p50_ms", "jitter_p99_ms")},
             "jitter_p95_ms": tail["jitter_p95_ms"], "steal_ms": None if steal is None else 1000.0 * steal}
 
