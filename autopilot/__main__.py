@@ -41,6 +41,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="realtime: send each tick's orders MS after the heading that started it came in "
                         "(a fixed output instant: a steady control period whatever the tick cost), at most "
                         "a quarter of the control period; 0 = as soon as they are computed (default 0.8)")
+    p.add_argument("--heading-timeout-ms", type=milliseconds_arg(lambda ms: 0 <= ms <= 600_000, "0 (off) to 600000 ms"),
+                   default=None, metavar="MS",
+                   help="realtime: with no heading for MS (simulated time), order rudder midships and hold "
+                        "the rpm until it is back (default 2000; 0 = never)")
     add_runtime_arguments(p)
     return p
 
@@ -65,7 +69,9 @@ def main(argv=None) -> int:
                                  spin_polls=args.spin_polls, rehearse_s=rehearsal_lead(args),
                                  **({} if args.rt_spin_ms is None else {"rt_spin_s": args.rt_spin_ms / 1000.0}),
                                  **({} if args.output_phase_ms is None
-                                    else {"output_phase_s": args.output_phase_ms / 1000.0 or None}))
+                                    else {"output_phase_s": args.output_phase_ms / 1000.0 or None}),
+                                 **({} if args.heading_timeout_ms is None
+                                    else {"heading_timeout_s": args.heading_timeout_ms / 1000.0 or None}))
         if args.rt_priority:
             from hil.clock import set_realtime_priority
 

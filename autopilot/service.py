@@ -37,6 +37,10 @@ tick cost (a PLC's or EtherCAT's synchronous output, here phase-locked to the he
 later leave at once and are counted (``orders_after_output_instant``); the wait polls the clock,
 never sleeps. ``--output-phase-ms 0`` sends as soon as ready. Lockstep never holds.
 
+Heading lost (realtime/accelerated): with no heading for ``--heading-timeout-ms`` (default 2000 ms of
+simulated time) the gear gets the final order below (midships, RPM held) once, and a line on stderr;
+steering resumes with the next heading. Lockstep never times out: there the plant sets the pace.
+
 Start-up: until the first heading comes in, a HEARTBEAT every 0.25 s of wall time (then once per
 simulated second, as above), so a plant-emulator or ground station started after the autopilot finds
 it at once: the programs may be started in either order.
@@ -97,6 +101,7 @@ class ServiceOptions:
     rt_spin_s: float = 0.002      # realtime: poll without sleeping this long either side of the next heading
     rehearse_s: float | None = 0.002  # realtime: rehearse the tick this long before the next heading; None = never
     output_phase_s: float | None = 0.0008  # realtime: orders leave this long after the heading came in; None = when ready
+    heading_timeout_s: float | None = 2.0  # realtime: simulated s without a heading before midships; None = never
 
 
 class Stop(Exception):
@@ -131,6 +136,7 @@ class AutopilotService:
         self.tick_s: list[float] = []   # realtime: control step + sending, wall seconds per tick
         self.ready_s: list[float] = []  # realtime: heading in -> orders ready to leave, wall seconds per tick
         self._last_tick_wall: float | None = None
+        self._heading_lost = False      # realtime: the heading stopped and the gear was sent midships
         self._rx_wall = 0.0             # realtime: when the last poll that found data returned
         self._output_at: float | None = None  # realtime: the wall instant this tick's orders leave
         self.costs = PhaseTimer(options.profile_costs)
@@ -306,6 +312,16 @@ class AutopilotService:
                                    MISSION_STATE_COMPLETE if sp.reached else MISSION_STATE_ACTIVE, 0)
         self.costs.lap("send")
 
+    def heading_lost(self, silent_s: float) -> None:
+        """Realtime: no heading for ``heading_timeout_s`` (the gyro, its bus or the plant is gone): the
+        gear gets the final order (midships, RPM held) once, said on stderr; the ticks, and the
+        orders, resume with the next heading."""
+        print(f"autopilot: no heading for {silent_s:.1f} s: rudder midships, rpm held, until it is back",
+              file=sys.stderr)
+        self.send_final_order()
+        self.stats["heading_lost"] += 1
+        self._heading_lost = True
+
     def send_final_order(self) -> None:
         """Midships, RPM held: what a field autopilot leaves the gear with when it is stopped."""
         rpm = self.last_setpoints.rpm_order if self.last_setpoints is not None else 0.0
@@ -426,6 +442,9 @@ class AutopilotService:
             return
         if self.opt.fault_crash_at_s is not None and t >= self.opt.fault_crash_at_s:
             raise RuntimeError(f"fault injection: autopilot crashes at t={t:.2f} s (--fault-crash-at)")
+        if self._heading_lost:
+            print("autopilot: heading back: steering again", file=sys.stderr)
+            self._heading_lost = False
         if self._new_fix:
             self.fix_t, self._new_fix = t, False
         meas = Measurements(t=t, lat_deg=self.lat, lon_deg=self.lon, heading_rad=self.heading,
@@ -514,6 +533,13 @@ class AutopilotService:
                 # station) started after us finds us at once, whichever program started first
                 announcing = self.heading is None
                 wait_s = _ANNOUNCE_S if announcing else 1.0
+                timeout = self.opt.heading_timeout_s
+                if timeout and self._last_tick_wall is not None and not self._heading_lost:
+                    silent = (time.perf_counter() - self._last_tick_wall) * self.clock.speed
+                    if silent >= timeout:
+                        self.heading_lost(silent)
+                        continue
+                    wait_s = min(wait_s, (timeout - silent) / self.clock.speed)
                 if self.drain(wait_s):
                     quiet_s = 0.0
                 else:

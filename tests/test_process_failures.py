@@ -8,6 +8,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -125,6 +126,69 @@ def test_autopilot_sigterm_sends_a_final_midships_order_and_exits_0(tmp_path):
         bus.shutdown()
 
 
+def test_autopilot_sends_midships_when_the_heading_is_lost_and_steers_again_when_it_is_back(tmp_path):
+    # a gyro (here: this test on the bus) that goes silent for longer than --heading-timeout-ms: the
+    # gear gets rudder midships once, with a line on stderr; steering resumes with the next heading
+    from autopilot.config import autopilot_config_to_toml
+    from hil.closed_loop import autopilot_config_from_scenario
+
+    scenario = load_scenario(write_scenario(tmp_path, duration=30.0))
+    config_path = tmp_path / "autopilot.toml"
+    config_path.write_text(autopilot_config_to_toml(autopilot_config_from_scenario(scenario)))
+    bus_spec = f"udp_multicast:{free_udp6_port()}"
+    bus = open_bus(bus_spec)
+    profile = CanProfile.load("default")
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-m", "autopilot", "--config", str(config_path), "--mode", "realtime",
+                             "--bus", bus_spec, "--mavlink", f"udpout:127.0.0.1:{port}", "--heading-timeout-ms", "500"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lat0, lon0 = scenario.origin.lat_deg, scenario.origin.lon_deg
+
+    def feed(seconds):
+        # 10 Hz: position, COG/SOG and the heading 20 deg off the route's course, so the rudder works
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            for values in ({"lat": lat0, "lon": lon0}, {"cog": 0.8, "sog": 7.0}, {"yaw_rate": 0.0},
+                           {"heading": 0.8}):
+                for frame in profile.encode(values, 0x10):
+                    bus.send(frame)
+            time.sleep(0.1)
+
+    def rudder_orders(seconds):
+        orders, end = [], time.monotonic() + seconds
+        while time.monotonic() < end:
+            frame = bus.recv(timeout=0.05)
+            decoded = profile.decode_frame(frame, sources=(0x20,)) if frame is not None else None
+            if decoded is not None and decoded.values.get("rudder_order") is not None:
+                orders.append((time.monotonic(), decoded.values["rudder_order"]))
+        return orders
+
+    try:
+        assert proc.stdout.readline().strip() == "READY"
+        feed(1.0)
+        while bus.recv(timeout=0.0) is not None:
+            pass
+        silent_from = time.monotonic()
+        orders = rudder_orders(1.5)                     # nothing comes in: one midships order, not before 0.5 s
+        assert [value for _t, value in orders] == [0.0]
+        assert orders[0][0] - silent_from >= 0.4
+        feeder = threading.Thread(target=feed, args=(0.8,))  # the heading is back: steering again
+        feeder.start()
+        steering = [value for _t, value in rudder_orders(0.6)]
+        feeder.join()
+        assert len(steering) >= 3 and any(value != 0.0 for value in steering)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=10) == 0
+        err = proc.stderr.read()
+        assert "no heading for" in err and "heading back" in err, err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        bus.shutdown()
+
+
 def test_an_autopilot_started_before_the_plant_keeps_announcing_itself(tmp_path):
     # a bench started by hand in the "wrong" order: the plant's port opens 1 s after the autopilot
     # is up, and must still hear a HEARTBEAT within a second (not only the one sent at start-up)
@@ -159,8 +223,6 @@ def test_an_autopilot_started_before_the_plant_keeps_announcing_itself(tmp_path)
 
 @pytest.mark.slow
 def test_a_ground_station_sees_a_surface_boat_with_its_cross_track_error(tmp_path):
-    import threading
-
     from pymavlink import mavutil
 
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
