@@ -18,7 +18,7 @@ import signal
 import sys
 
 from hil.errors import UserError
-from hil.process import add_runtime_arguments, milliseconds_arg, rehearsal_lead, nmea_address
+from hil.process import add_runtime_arguments, milliseconds_arg, ms_option, nmea_address, rehearsal_lead
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -67,11 +67,9 @@ def main(argv=None) -> int:
                                  gcs_url=args.gcs, log_path=args.log, stats_path=args.stats,
                                  profile_costs=args.profile_costs, fault_crash_at_s=args.fault_crash_at,
                                  spin_polls=args.spin_polls, rehearse_s=rehearsal_lead(args),
-                                 **({} if args.rt_spin_ms is None else {"rt_spin_s": args.rt_spin_ms / 1000.0}),
-                                 **({} if args.output_phase_ms is None
-                                    else {"output_phase_s": args.output_phase_ms / 1000.0 or None}),
-                                 **({} if args.heading_timeout_ms is None
-                                    else {"heading_timeout_s": args.heading_timeout_ms / 1000.0 or None}))
+                                 **ms_option("rt_spin_s", args.rt_spin_ms),
+                                 **ms_option("output_phase_s", args.output_phase_ms, zero=None),
+                                 **ms_option("heading_timeout_s", args.heading_timeout_ms, zero=None))
         if args.rt_priority:
             from hil.clock import set_realtime_priority
 

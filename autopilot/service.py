@@ -312,7 +312,7 @@ class AutopilotService:
                                    MISSION_STATE_COMPLETE if sp.reached else MISSION_STATE_ACTIVE, 0)
         self.costs.lap("send")
 
-    def heading_lost(self, silent_s: float) -> None:
+    def on_heading_lost(self, silent_s: float) -> None:
         """Realtime: no heading for ``heading_timeout_s`` (the gyro, its bus or the plant is gone): the
         gear gets the final order (midships, RPM held) once, said on stderr; the ticks, and the
         orders, resume with the next heading."""
@@ -537,7 +537,7 @@ class AutopilotService:
                 if timeout and self._last_tick_wall is not None and not self._heading_lost:
                     silent = (time.perf_counter() - self._last_tick_wall) * self.clock.speed
                     if silent >= timeout:
-                        self.heading_lost(silent)
+                        self.on_heading_lost(silent)
                         continue
                     wait_s = min(wait_s, (timeout - silent) / self.clock.speed)
                 if self.drain(wait_s):

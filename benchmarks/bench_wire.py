@@ -40,6 +40,7 @@ import tempfile
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+SEED = ROOT / "scenarios" / "seed_route.toml"
 # the bench's goals (docs/bench.md, Benchmark): lockstep >= 100x real time; realtime 20 Hz on loopback
 # latency p99 < 2 ms and jitter p99 < 1 ms; each run prints met or MISSED against them
 GOAL_LOCKSTEP_X = 100.0
@@ -50,7 +51,7 @@ GOAL_JITTER_P99_MS = 1.0
 def verdict(value: float, goal: float, above: bool) -> str:
     met = value >= goal if above else value < goal
     return f"{'met' if met else 'MISSED'} ({value:.2f} {'>=' if above else '<'} {goal:g} wanted)"
-SEED = ROOT / "scenarios" / "seed_route.toml"
+
 
 _ECHO = r"""
 import socket, sys

@@ -118,6 +118,15 @@ def add_runtime_arguments(p: argparse.ArgumentParser) -> None:
                    help="fault injection: crash at simulated time T (bench tests)")
 
 
+def ms_option(name: str, ms: float | None, zero=0.0) -> dict:
+    """A millisecond flag as the keyword argument `name` (seconds) of a program's options: nothing
+    when the flag was not given (the option's own default stands), `zero` for 0 (None where 0 means
+    off), else ms / 1000."""
+    if ms is None:
+        return {}
+    return {name: ms / 1000.0 if ms else zero}
+
+
 def rehearsal_lead(args: argparse.Namespace) -> float | None:
     """Seconds before a tick to rehearse it (``--rehearse-ms``), None with ``--no-rehearse``."""
     return None if args.no_rehearse else args.rehearse_ms / 1000.0

@@ -23,7 +23,7 @@ import signal
 import sys
 
 from hil.errors import UserError
-from hil.process import add_runtime_arguments, rehearsal_lead, nmea_address
+from hil.process import add_runtime_arguments, ms_option, nmea_address, rehearsal_lead
 
 
 class _Stopped(Exception):
@@ -75,7 +75,7 @@ def main(argv=None) -> int:
         plant_address=PLANT_ADDRESS if args.address is None else args.address,
         autopilot_address=AUTOPILOT_ADDRESS if args.autopilot_address is None else args.autopilot_address,
         profile_costs=args.profile_costs, fault_crash_at_s=args.fault_crash_at,
-        spin_polls=args.spin_polls, rehearse_s=rehearsal_lead(args), **({} if args.rt_spin_ms is None else {"rt_spin_s": args.rt_spin_ms / 1000.0}))
+        spin_polls=args.spin_polls, rehearse_s=rehearsal_lead(args), **ms_option("rt_spin_s", args.rt_spin_ms))
     if args.rt_priority:
         from hil.clock import set_realtime_priority
 

@@ -202,3 +202,12 @@ def test_bad_timing_flags_are_named(program, flag, needle):
     assert res.returncode == 2
     assert needle in res.stderr
     assert "Traceback" not in res.stderr
+
+
+def test_ms_option_keeps_defaults_converts_and_switches_off():
+    from hil.process import ms_option
+
+    assert ms_option("rt_spin_s", None) == {}                        # flag not given: the default stands
+    assert ms_option("rt_spin_s", 3.0) == {"rt_spin_s": 0.003}
+    assert ms_option("rt_spin_s", 0.0) == {"rt_spin_s": 0.0}          # 0 = always sleep
+    assert ms_option("output_phase_s", 0.0, zero=None) == {"output_phase_s": None}   # 0 = off
