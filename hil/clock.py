@@ -174,7 +174,9 @@ _SIOCGSTAMPNS = 0x8907
 def kernel_receive_wall(sock) -> float | None:
     """When the last datagram read from `sock` arrived in the kernel, on the `time.perf_counter` clock
     (the realtime stamp minus the current realtime-monotonic offset); None where the system cannot say
-    (not Linux, or stamping was off when that datagram came: the first call turns it on)."""
+    (not Linux, nothing read yet). The first call turns stamping on, which the kernel does a moment
+    later (deferred work); a datagram that arrived before then is given the time of this call, a later
+    instant, so a latency measured to it errs long, never short."""
     try:
         import fcntl  # Unix only
 

@@ -122,7 +122,15 @@ def test_kernel_receive_stamp_is_the_arrival_not_the_read():
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         rx.bind(("127.0.0.1", 0))
-        kernel_receive_wall(rx)  # the first call turns stamping on
+        rx.settimeout(1.0)
+        kernel_receive_wall(rx)  # the first call turns stamping on, which the kernel does a moment later:
+        deadline = time.monotonic() + 5.0  # until then a datagram is given the time it is read
+        while time.monotonic() < deadline:
+            tx.sendto(b"probe", rx.getsockname())
+            time.sleep(0.02)
+            rx.recv(16)
+            if time.perf_counter() - kernel_receive_wall(rx) > 0.01:
+                break
         sent = time.perf_counter()
         tx.sendto(b"x", rx.getsockname())
         time.sleep(0.05)  # the datagram waits in the socket; its stamp must not move with the read
