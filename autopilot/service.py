@@ -71,7 +71,7 @@ from hil.codecs import nmea2000 as n2k
 from hil.codecs.can import CanProfile
 from hil.errors import UserError
 from hil.geodesy import to_geodetic
-from hil.process import PhaseTimer, rehearsal, spin_polls_for
+from hil.process import PhaseTimer, StopRequested, rehearsal, spin_polls_for
 
 from autopilot.core import Autopilot, AutopilotConfig, Setpoints
 from autopilot.navigation import Measurements
@@ -104,8 +104,8 @@ class ServiceOptions:
     heading_timeout_s: float | None = 2.0  # realtime: simulated s without a heading before midships; None = never
 
 
-class Stop(Exception):
-    """Raised by the signal handler to leave the loop."""
+class Stop(StopRequested):
+    """Raised by the signal handler to leave the loop (never swallowed by an ``except Exception``)."""
 
 
 class AutopilotService:

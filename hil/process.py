@@ -1,6 +1,7 @@
 """What the two programs (`autopilot`, `plant-emulator`) share as processes, beyond codecs and the
-clock: the per-phase cost timer the wire benchmark reads, the guard of a realtime rehearsal, and the
-command-line flags both take for addresses, timing and fault injection. Imports neither program."""
+clock: the per-phase cost timer the wire benchmark reads, the guard of a realtime rehearsal, the stop
+request both raise from their signal handlers, and the command-line flags both take for addresses,
+timing and fault injection. Imports neither program."""
 
 from __future__ import annotations
 
@@ -32,12 +33,21 @@ class PhaseTimer:
             self._t = now
 
 
+class StopRequested(BaseException):
+    """A stop signal (SIGTERM, SIGINT) raised out of a program's signal handler, whatever code was
+    running. A BaseException, as KeyboardInterrupt is, so that no ``except Exception`` on its way (a
+    rehearsal's guard, a best-effort close, a bus ignoring a datagram it cannot unpack) can swallow
+    it: a signal landing in one of those must still end the program with its final order and logs.
+    Each program raises its own subclass."""
+
+
 @contextlib.contextmanager
 def rehearsal(program: str, options, profile, stats: Counter):
     """The guard around one realtime rehearsal (cache warming; docs/bench.md): the CAN profile's decode
     statistics are put back as they were, ``stats["rehearsals"]`` counts the rehearsals that ran
     through, and a failure inside switches the rehearsal off (``options.rehearse_s = None``) with one
-    line on stderr instead of stopping the program: an optimisation must not take it down."""
+    line on stderr instead of stopping the program: an optimisation must not take it down. A stop
+    signal during the rehearsal (`StopRequested`) is not a failure and goes through."""
     saved = profile.stats.copy()
     try:
         yield

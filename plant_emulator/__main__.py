@@ -23,11 +23,11 @@ import signal
 import sys
 
 from hil.errors import UserError
-from hil.process import add_runtime_arguments, ms_option, nmea_address, rehearsal_lead
+from hil.process import StopRequested, add_runtime_arguments, ms_option, nmea_address, rehearsal_lead
 
 
-class _Stopped(Exception):
-    pass
+class _Stopped(StopRequested):
+    """Raised by the signal handler to leave the run (never swallowed by an ``except Exception``)."""
 
 
 def _on_signal(signum, _frame):

@@ -141,6 +141,37 @@ def test_a_failing_rehearsal_is_switched_off_and_said_once(twins, capsys):
     assert svc.stats["rehearsals"] == 0
 
 
+def test_a_stop_signal_during_a_rehearsal_is_not_swallowed(twins, capsys):
+    # a SIGTERM's handler raises Stop in whatever code runs; 2 ms of each 50 ms tick is a rehearsal,
+    # whose guard switches failures off. A stop is no failure: it must reach the loop, which sends
+    # the final midships order (before this, the autopilot ran on and was killed by SIGKILL)
+    from autopilot.service import Stop
+    from plant_emulator.__main__ import _Stopped
+
+    (svc, _), _, sim_t = twins
+    profile = CanProfile.load("default")
+    for k in (1, 2):
+        sim_t[0] = 0.1 * k
+        for frame in sensor_frames(profile, k):
+            svc._handle_can(frame)
+    svc.prepare_rehearsal()
+    lead = svc.opt.rehearse_s
+
+    def signalled(*args, **kwargs):
+        raise Stop("SIGTERM")
+
+    svc.profile.decode_frame = signalled
+    with pytest.raises(Stop):
+        svc.rehearse()
+    assert svc.opt.rehearse_s == lead and "switched off" not in capsys.readouterr().err
+    for stop in (Stop("SIGINT"), _Stopped("SIGTERM")):   # neither program's stop is an Exception
+        with pytest.raises(type(stop)):
+            try:
+                raise stop
+            except Exception:
+                pytest.fail(f"{type(stop).__name__} was caught by except Exception")
+
+
 def test_plant_rehearsal_sends_nothing_and_keeps_its_orders_and_counters(tmp_path):
     port = free_udp_port()
     plant = PlantEmulator(load_scenario(SEED), EmulatorOptions(
