@@ -18,7 +18,8 @@ import signal
 import sys
 
 from hil.errors import UserError
-from hil.process import add_runtime_arguments, milliseconds_arg, ms_option, nmea_address, rehearsal_lead
+from hil.process import (add_runtime_arguments, apply_realtime_tuning, milliseconds_arg, ms_option, nmea_address,
+                         rehearsal_lead)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -57,7 +58,7 @@ def main(argv=None) -> int:
     def on_signal(signum, _frame):
         raise Stop(signal.Signals(signum).name)
 
-    service = None
+    service = cpu_limit = None
     try:
         if not args.speed > 0:
             raise UserError(f"--speed must be positive, got {args.speed}")
@@ -70,10 +71,7 @@ def main(argv=None) -> int:
                                  **ms_option("rt_spin_s", args.rt_spin_ms),
                                  **ms_option("output_phase_s", args.output_phase_ms, zero=None),
                                  **ms_option("heading_timeout_s", args.heading_timeout_ms, zero=None))
-        if args.rt_priority:
-            from hil.clock import set_realtime_priority
-
-            print(f"autopilot: {set_realtime_priority(args.rt_priority)}", file=sys.stderr)
+        cpu_limit = apply_realtime_tuning("autopilot", args)
         service = AutopilotService(config, options)
         signal.signal(signal.SIGTERM, on_signal)
         signal.signal(signal.SIGINT, on_signal)
@@ -87,6 +85,8 @@ def main(argv=None) -> int:
     finally:
         if service is not None and hasattr(service, "mav"):
             service.close()
+        if cpu_limit is not None:
+            cpu_limit.release()
 
 
 if __name__ == "__main__":

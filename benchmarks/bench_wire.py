@@ -14,11 +14,13 @@
    the plant itself sent its ticks (a late tick is the machine's stall, not the wire's), how soon the
    autopilot had its orders ready, and from the plant's per-tick timing.csv the jitter's p90/p95 and
    how many samples over 1 ms sit next to a tick the plant itself sent late. Both programs run
-   SCHED_FIFO (``--rt-priority``, default 20; 0 for normal scheduling) when allowed.
+   SCHED_FIFO (``--rt-priority``, default 20; 0 for normal scheduling) and hold the CPUs' wake-up
+   latency limit at 0 us, so idle CPUs poll (``--rt-cpu-latency-us``, default 0; -1 not to hold it),
+   when allowed.
 
 3. Unless ``--no-compare``: each mode run again without its speed-ups (lockstep with
-   ``--spin-polls 0``; realtime with the autopilot's ``--output-phase-ms 0``, then also
-   ``--no-rehearse``), and a table of them, so what the defaults buy is measured on the same machine
+   ``--spin-polls 0``; realtime without the wake-up latency limit, then with the autopilot's
+   ``--output-phase-ms 0``, then also ``--no-rehearse``), and a table of them, so what the defaults buy is measured on the same machine
    in the same minutes (docs/bench.md, Benchmark).
 
 The figures depend on the machine and on what else runs on it; the table says the load average,
@@ -168,9 +170,10 @@ def jitter_tail(timing_csv: pathlib.Path, over_ms: float = 1.0, late_ms: float =
 
 
 def realtime_bench(out: pathlib.Path, duration: float, rt_priority: int, extra: list[str], detail: bool,
-                   pilot_extra: tuple[str, ...] = ()) -> dict:
+                   pilot_extra: tuple[str, ...] = (), cpu_latency_us: int = -1) -> dict:
     """One realtime 20 Hz run with `extra` flags for both programs and `pilot_extra` for the autopilot
-    alone; prints the table if `detail`."""
+    alone, both holding the CPU wake-up latency limit at `cpu_latency_us` (-1: not held); prints the
+    table if `detail`."""
     from hil.clock import timing_summary
     from hil.runner import run_over_wire
     from hil.scenario import load_scenario
@@ -178,12 +181,15 @@ def realtime_bench(out: pathlib.Path, duration: float, rt_priority: int, extra: 
     path = out.parent / "seed_route_rt20.toml"
     path.write_text(variant(SEED.read_text(), dt_s=0.05, control_rate_hz=20.0, duration_s=float(duration)))
     rtt = timing_summary(udp_round_trip())
-    flags = (["--rt-priority", str(rt_priority)] if rt_priority else []) + extra
+    flags = ((["--rt-priority", str(rt_priority)] if rt_priority else [])
+             + (["--rt-cpu-latency-us", str(cpu_latency_us)] if cpu_latency_us >= 0 else []) + extra)
     steal0 = steal_seconds()
     metrics = run_over_wire(load_scenario(path), path, mode="realtime", speed=1.0, out_dir=out, progress=False,
                             child_args={"plant-emulator": flags, "autopilot": flags + list(pilot_extra)})
-    sched = (out / "plant-emulator.stderr").read_text().splitlines()
-    sched = next((line.split(": ", 1)[1] for line in sched if "SCHED" in line or "scheduling" in line), "normal scheduling")
+    notes = (out / "plant-emulator.stderr").read_text().splitlines()
+    sched = next((line.split(": ", 1)[1] for line in notes if "SCHED" in line or "scheduling" in line), "normal scheduling")
+    sched += ", " + next((line.split(": ", 1)[1] for line in notes if "wake-up latency" in line),
+                         "CPU wake-up latency not limited")
     steal = steal_seconds() - steal0 if steal0 is not None else None
     rtt_after = timing_summary(udp_round_trip())
     tail = jitter_tail(out / "timing.csv")
@@ -230,11 +236,14 @@ def main(argv=None) -> int:
     p.add_argument("--duration", type=float, default=60.0, help="realtime run length in seconds (default 60)")
     p.add_argument("--rt-priority", type=int, default=20,
                    help="SCHED_FIFO priority of both programs in the realtime run (0: normal scheduling)")
+    p.add_argument("--rt-cpu-latency-us", type=int, default=0,
+                   help="CPU wake-up latency limit both programs hold in the realtime run "
+                        "(/dev/cpu_dma_latency; 0: idle CPUs poll; -1: not held)")
     p.add_argument("--skip-lockstep", action="store_true")
     p.add_argument("--skip-realtime", action="store_true")
     p.add_argument("--no-compare", dest="compare", action="store_false",
-                   help="skip the runs without the speed-ups (lockstep --spin-polls 0; realtime "
-                        "--output-phase-ms 0, then also --no-rehearse)")
+                   help="skip the runs without the speed-ups (lockstep --spin-polls 0; realtime without "
+                        "the wake-up latency limit, then --output-phase-ms 0, then also --no-rehearse)")
     p.add_argument("--out", default=None, help="keep the run directories here (default: a temporary directory)")
     args = p.parse_args(argv if argv is not None else [])
     from hil.errors import UserError
@@ -259,23 +268,29 @@ def run(args: argparse.Namespace) -> int:
                 rows.append(("lockstep loop x real time", "spin polls auto / 0", on["loop_x"], off["loop_x"]))
                 rows.append(("lockstep whole run x real time", "spin polls auto / 0", on["whole_x"], off["whole_x"]))
         if not args.skip_realtime:
-            on = realtime_bench(base / "realtime", args.duration, args.rt_priority, [], detail=True)
+            on = realtime_bench(base / "realtime", args.duration, args.rt_priority, [], detail=True,
+                                cpu_latency_us=args.rt_cpu_latency_us)
             if args.compare:
+                # each run drops one more speed-up than the one before, so each pair differs in one
+                free = realtime_bench(base / "realtime-nolimit", args.duration, args.rt_priority, [], detail=False) \
+                    if args.rt_cpu_latency_us >= 0 else on
                 asap = realtime_bench(base / "realtime-asap", args.duration, args.rt_priority, [], detail=False,
                                       pilot_extra=("--output-phase-ms", "0"))
                 off = realtime_bench(base / "realtime-norehearse", args.duration, args.rt_priority,
                                      ["--no-rehearse"], detail=False, pilot_extra=("--output-phase-ms", "0"))
                 for key, label in (("latency_p50_ms", "latency p50 ms"), ("latency_p99_ms", "latency p99 ms"),
                                    ("jitter_p50_ms", "jitter p50 ms"), ("jitter_p95_ms", "jitter p95 ms"),
-                                   ("jitter_p99_ms", "jitter p99 ms")):
-                    rows.append((label, "output instant on / 0", on[key], asap[key]))
+                                   ("jitter_p99_ms", "jitter p99 ms"), ("steal_ms", "steal ms")):
+                    if free is not on:
+                        rows.append((label, "idle poll on / off", on[key], free[key]))
+                    rows.append((label, "output instant on / 0", free[key], asap[key]))
                     rows.append((label, "rehearsal on / off (0)", asap[key], off[key]))
         if rows:
             print("what the defaults buy (same machine, run one after the other):")
             print(f"  {'figure':<32}{'compared':<22}{'default':>9}{'without':>9}")
             for label, what, a, b in rows:
-                print(f"  {label:<32}{what:<22}{a:9.3f}{b:9.3f}" if "ms" in label else
-                      f"  {label:<32}{what:<22}{a:9.1f}{b:9.1f}")
+                digits = 3 if label.endswith(" ms") and not label.startswith("steal") else 1
+                print(f"  {label:<32}{what:<22}" + "".join("        -" if x is None else f"{x:9.{digits}f}" for x in (a, b)))
     print(f"load average after: {', '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 

@@ -15,9 +15,9 @@ Both programs run one loop whatever the mode; only the clock object differs:
 `make_clock(mode, speed)` builds the right one. `percentile` and `timing_summary` are pure helpers
 for the latency and jitter figures the bench reports (metrics.json ``*_p50_ms`` / ``*_p99_ms``; the
 plant computes the samples, `plant_emulator.emulator.answer_samples`); `wait_readable` (select with
-optional busy polling) and `set_realtime_priority` (SCHED_FIFO) are the two OS-facing helpers both
-programs use for their waits; `kernel_receive_wall` reads when the last datagram on a socket arrived
-in the kernel (Linux), and `realtime_to_wall` moves such a stamp (CLOCK_REALTIME, as python-can's
+optional busy polling), `set_realtime_priority` (SCHED_FIFO) and `CpuWakeupLatency` (PM QoS: idle
+CPUs poll instead of sleeping) are the OS-facing helpers both programs use for their waits;
+`kernel_receive_wall` reads when the last datagram on a socket arrived in the kernel (Linux), and `realtime_to_wall` moves such a stamp (CLOCK_REALTIME, as python-can's
 udp_multicast and SocketCAN stamp frames too) onto the `perf_counter` clock the loops time
 themselves with.
 
@@ -210,6 +210,81 @@ def set_realtime_priority(priority: int) -> str:
     except OSError as exc:
         return f"SCHED_FIFO {priority} refused ({exc.strerror}); normal scheduling (run as root or grant CAP_SYS_NICE)"
     return f"SCHED_FIFO priority {priority}"
+
+
+CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
+
+
+class CpuWakeupLatency:
+    """A held limit on how long an idle CPU may take to wake (Linux PM QoS, `/dev/cpu_dma_latency`).
+
+    An idle CPU goes to sleep in its idle state: on bare metal a C-state, in a virtual machine a HLT
+    that hands the virtual CPU back to the host, which must then schedule it again when a datagram or
+    a timer is due for it. A limit of 0 us leaves only the polling idle state, so an idle CPU spins
+    and a datagram for a process waiting on it is seen at once; this is what `cyclictest` does by
+    default and how real-time benches are run. The request is system-wide, lasts as long as the file
+    stays open, and the kernel drops it when the holder exits, however it exits. It costs power (no
+    CPU sleeps) and, in a virtual machine, makes idle time count as busy for the host, so steal time
+    grows (it is counted while a virtual CPU is runnable, and a polling one always is).
+
+    `hold(max_us)` never raises: `note` says what happened (held, or why not: no such device on this
+    system, permission refused: it needs root or write access to the device)."""
+
+    def __init__(self, device: str = CPU_LATENCY_DEVICE):
+        self.device = device
+        self._fd: int | None = None
+        self.note = "not held"
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def hold(self, max_us: int) -> str:
+        import os
+
+        self.release()
+        try:
+            fd = os.open(self.device, os.O_WRONLY)
+        except FileNotFoundError:
+            self.note = f"CPU wake-up latency not limited ({self.device} not on this system)"
+            return self.note
+        except OSError as exc:
+            self.note = f"CPU wake-up latency not limited ({self.device}: {exc.strerror}; run as root)"
+            return self.note
+        try:
+            os.write(fd, struct.pack("i", int(max_us)))
+        except OSError as exc:
+            os.close(fd)
+            self.note = f"CPU wake-up latency not limited ({self.device}: {exc.strerror})"
+            return self.note
+        self._fd = fd
+        self.note = (f"CPU wake-up latency held at {int(max_us)} us ({self.device}"
+                     + ("; idle CPUs poll)" if int(max_us) == 0 else ")"))
+        return self.note
+
+    def release(self) -> None:
+        import os
+
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+            self.note = "released"
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def current_cpu_latency_us(device: str = CPU_LATENCY_DEVICE) -> int | None:
+    """The system's CPU wake-up latency limit now (the strictest request held), in us; None if the
+    device cannot be read."""
+    try:
+        with open(device, "rb") as f:
+            return struct.unpack("i", f.read(4))[0]
+    except (OSError, struct.error):
+        return None
 
 
 def wait_readable(fds, timeout: float | None, spin_polls: int = 0) -> list:

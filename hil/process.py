@@ -1,7 +1,8 @@
 """What the two programs (`autopilot`, `plant-emulator`) share as processes, beyond codecs and the
 clock: the per-phase cost timer the wire benchmark reads, the guard of a realtime rehearsal, the stop
-request both raise from their signal handlers, and the command-line flags both take for addresses,
-timing and fault injection. Imports neither program."""
+request both raise from their signal handlers, the command-line flags both take for addresses,
+timing and fault injection, and what those flags ask of the OS for realtime
+(`apply_realtime_tuning`). Imports neither program."""
 
 from __future__ import annotations
 
@@ -124,6 +125,10 @@ def add_runtime_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-rehearse", action="store_true", help="realtime: no rehearsal (cache warming)")
     p.add_argument("--rt-priority", type=rt_priority_arg, default=0, metavar="N",
                    help="run SCHED_FIFO at priority N (1-99) for low latency in realtime; 0 = normal (default)")
+    p.add_argument("--rt-cpu-latency-us", type=cpu_latency_arg, default=None, metavar="US",
+                   help="hold the CPUs' wake-up latency limit at US microseconds while running "
+                        "(/dev/cpu_dma_latency, as cyclictest does; 0: idle CPUs poll instead of sleeping; "
+                        "needs root; default: not held)")
     p.add_argument("--fault-crash-at", type=float, default=None, metavar="T",
                    help="fault injection: crash at simulated time T (bench tests)")
 
@@ -165,3 +170,24 @@ _spin_ms = milliseconds_arg(lambda ms: 0 <= ms < 1000, "0 to under 1000 ms")  # 
 def rt_priority_arg(text: str) -> int:
     """argparse type of --rt-priority: 0 (normal scheduling) or a SCHED_FIFO priority 1..99."""
     return _bounded_int(text, 0, 99, "a priority 0..99 (0 = normal scheduling)")
+
+
+def cpu_latency_arg(text: str) -> int:
+    """argparse type of --rt-cpu-latency-us: a wake-up latency limit 0..1000000 us."""
+    return _bounded_int(text, 0, 1_000_000, "a latency 0..1000000 us")
+
+
+def apply_realtime_tuning(program: str, args: argparse.Namespace, say=None):
+    """What ``--rt-priority`` and ``--rt-cpu-latency-us`` ask of the OS, each said in one line on
+    stderr as `program: ...`. Returns the held `hil.clock.CpuWakeupLatency` (the caller keeps it for
+    the life of its loop and releases it after), or None when none was asked for."""
+    from hil.clock import CpuWakeupLatency, set_realtime_priority
+
+    say = say or (lambda line: print(line, file=sys.stderr))
+    if args.rt_priority:
+        say(f"{program}: {set_realtime_priority(args.rt_priority)}")
+    if args.rt_cpu_latency_us is None:
+        return None
+    limit = CpuWakeupLatency()
+    say(f"{program}: {limit.hold(args.rt_cpu_latency_us)}")
+    return limit

@@ -48,10 +48,11 @@ DEFAULT_WIRE = {
     "orders": "can",               # which orders the plant applies: can | mavlink (the other is logged)
     "lockstep_timeout_s": 2.0,     # the plant's wait for the answer to one tick (safety net only)
     "rt_priority": 0,              # realtime/accelerated: SCHED_FIFO priority of both programs (0 = normal)
+    "rt_cpu_latency_us": -1,       # realtime/accelerated: CPU wake-up latency limit held while running (-1 = none)
     "can_profile": "default",      # CAN profile (name or TOML path) both programs use
 }
 _WIRE_TYPES = {"bus": str, "mavlink_port": int, "source": str, "orders": str, "lockstep_timeout_s": float,
-               "rt_priority": int, "can_profile": str}
+               "rt_priority": int, "rt_cpu_latency_us": int, "can_profile": str}
 _WIRE_CHOICES = {"source": ("nmea2000", "mavlink"), "orders": ("can", "mavlink")}
 
 START_TIMEOUT_S = 30.0   # a child must say READY within this (imports and socket setup)
@@ -66,6 +67,7 @@ class WireConfig:
     orders: str
     lockstep_timeout_s: float
     rt_priority: int = 0
+    rt_cpu_latency_us: int = -1
     can_profile: str = "default"
 
 
@@ -90,9 +92,24 @@ def wire_config(table: dict | None, source="scenario") -> WireConfig:
         raise ConfigError(source, "wire.mavlink_port", f"expected 0 (pick a free port) or 1-65535, got {values['mavlink_port']}")
     if not 0 <= values["rt_priority"] <= 99:
         raise ConfigError(source, "wire.rt_priority", f"expected 0 (normal scheduling) or a SCHED_FIFO priority 1-99, got {values['rt_priority']}")
+    if not -1 <= values["rt_cpu_latency_us"] <= 1_000_000:
+        raise ConfigError(source, "wire.rt_cpu_latency_us",
+                          f"expected -1 (not held) or a CPU wake-up latency limit 0-1000000 us, got {values['rt_cpu_latency_us']}")
     if not (values["lockstep_timeout_s"] > 0 and math.isfinite(values["lockstep_timeout_s"])):
         raise ConfigError(source, "wire.lockstep_timeout_s", "expected a positive number of seconds")
     return WireConfig(**values)
+
+
+def realtime_tuning_flags(wire: WireConfig, mode: str) -> list[str]:
+    """The OS tuning flags `[wire]` gives both programs: none in lockstep (its handshake sets the pace
+    and its waits spin already), else ``--rt-priority`` and ``--rt-cpu-latency-us`` as configured.
+    They go before the caller's own child flags, so an explicit flag there wins."""
+    if mode == "lockstep":
+        return []
+    flags = ["--rt-priority", str(wire.rt_priority)] if wire.rt_priority else []
+    if wire.rt_cpu_latency_us >= 0:
+        flags += ["--rt-cpu-latency-us", str(wire.rt_cpu_latency_us)]
+    return flags
 
 
 # ---------------------------------------------------------------- pre-flight of the wire
@@ -353,9 +370,8 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
     write_manifest(out, info)
 
     extra = {k: list(v) for k, v in (child_args or {}).items()}
-    if wire.rt_priority and mode != "lockstep":
-        for name in ("plant-emulator", "autopilot"):
-            extra.setdefault(name, []).extend(["--rt-priority", str(wire.rt_priority)])
+    for name in ("plant-emulator", "autopilot"):
+        extra.setdefault(name, [])[:0] = realtime_tuning_flags(wire, mode)
     env = child_env()
     plant = Child("plant-emulator", _python_module("plant_emulator") + [
         str(scenario_path), "--mode", mode, "--speed", repr(float(speed)), "--mavlink", f"udpin:127.0.0.1:{port}",

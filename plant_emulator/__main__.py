@@ -23,7 +23,8 @@ import signal
 import sys
 
 from hil.errors import UserError
-from hil.process import StopRequested, add_runtime_arguments, ms_option, nmea_address, rehearsal_lead
+from hil.process import (StopRequested, add_runtime_arguments, apply_realtime_tuning, ms_option, nmea_address,
+                         rehearsal_lead)
 
 
 class _Stopped(StopRequested):
@@ -76,10 +77,7 @@ def main(argv=None) -> int:
         autopilot_address=AUTOPILOT_ADDRESS if args.autopilot_address is None else args.autopilot_address,
         profile_costs=args.profile_costs, fault_crash_at_s=args.fault_crash_at,
         spin_polls=args.spin_polls, rehearse_s=rehearsal_lead(args), **ms_option("rt_spin_s", args.rt_spin_ms))
-    if args.rt_priority:
-        from hil.clock import set_realtime_priority
-
-        print(f"plant-emulator: {set_realtime_priority(args.rt_priority)}", file=sys.stderr)
+    cpu_limit = apply_realtime_tuning("plant-emulator", args)
     emulator = None
     signal.signal(signal.SIGTERM, _on_signal)
     signal.signal(signal.SIGINT, _on_signal)
@@ -104,6 +102,8 @@ def main(argv=None) -> int:
     finally:
         if emulator is not None and hasattr(emulator, "bus"):
             emulator.close()
+        if cpu_limit is not None:
+            cpu_limit.release()
 
 
 if __name__ == "__main__":

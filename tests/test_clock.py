@@ -149,3 +149,38 @@ def test_realtime_to_wall_maps_time_time_onto_perf_counter():
     now_wall, now_real = time.perf_counter(), time.time()
     assert realtime_to_wall(now_real) == pytest.approx(now_wall, abs=0.002)
     assert realtime_to_wall(now_real - 1.5) == pytest.approx(now_wall - 1.5, abs=0.002)
+
+
+def _cpu_latency_writable() -> bool:
+    import os
+
+    from hil.clock import CPU_LATENCY_DEVICE
+
+    return os.path.exists(CPU_LATENCY_DEVICE) and os.access(CPU_LATENCY_DEVICE, os.W_OK)
+
+
+@pytest.mark.skipif(not _cpu_latency_writable(), reason="needs a writable /dev/cpu_dma_latency (Linux, root)")
+def test_cpu_wakeup_latency_is_held_while_open_and_dropped_on_release():
+    from hil.clock import CpuWakeupLatency, current_cpu_latency_us
+
+    before = current_cpu_latency_us()
+    assert before is not None and before > 0   # nothing else holds 0 during the tests
+    with CpuWakeupLatency() as limit:
+        assert limit.hold(0) == "CPU wake-up latency held at 0 us (/dev/cpu_dma_latency; idle CPUs poll)"
+        assert limit.held and current_cpu_latency_us() == 0
+        limit.hold(min(before - 1, 50))          # a second hold replaces the first request
+        assert current_cpu_latency_us() == min(before - 1, 50)
+    assert not limit.held and current_cpu_latency_us() == before
+
+
+def test_cpu_wakeup_latency_that_cannot_be_held_says_why_and_never_raises(tmp_path):
+    from hil.clock import CpuWakeupLatency, current_cpu_latency_us
+
+    missing = CpuWakeupLatency(str(tmp_path / "no_such_device"))
+    assert missing.hold(0) == f"CPU wake-up latency not limited ({tmp_path / 'no_such_device'} not on this system)"
+    assert not missing.held
+    refused = CpuWakeupLatency(str(tmp_path))  # a directory: open for writing fails (EISDIR)
+    assert refused.hold(0).startswith(f"CPU wake-up latency not limited ({tmp_path}: ")
+    assert not refused.held
+    refused.release()  # releasing what was never held is harmless
+    assert current_cpu_latency_us(str(tmp_path / "no_such_device")) is None

@@ -59,6 +59,20 @@ def test_wire_and_sensor_tables_are_validated_with_the_field_named():
     with pytest.raises(ConfigError, match="sensors.sonar"):
         sensor_config({"sonar": {}}, 0.1, 0.1, "s.toml")
     assert wire_config(None).bus == "udp_multicast"
+    with pytest.raises(ConfigError, match=r"wire.rt_cpu_latency_us: expected -1 \(not held\) or .* got -2"):
+        wire_config({"rt_cpu_latency_us": -2}, "s.toml")
+
+
+def test_wire_os_tuning_reaches_both_programs_in_realtime_only():
+    from hil.runner import realtime_tuning_flags
+
+    default = wire_config(None)
+    assert (default.rt_priority, default.rt_cpu_latency_us) == (0, -1)   # nothing asked of the OS
+    assert realtime_tuning_flags(default, "realtime") == []
+    tuned = wire_config({"rt_priority": 20, "rt_cpu_latency_us": 0})
+    assert realtime_tuning_flags(tuned, "realtime") == ["--rt-priority", "20", "--rt-cpu-latency-us", "0"]
+    assert realtime_tuning_flags(tuned, "accelerated") == ["--rt-priority", "20", "--rt-cpu-latency-us", "0"]
+    assert realtime_tuning_flags(tuned, "lockstep") == []
 
 
 def test_scenario_error_through_the_cli_exits_2_without_traceback(tmp_path, capsys):

@@ -10,11 +10,13 @@ CAN (python-can udp_multicast on a private port per run), on a short scenario wr
 import csv
 import json
 import math
+import os
 import sys
 
 import cantools
 import pytest
 
+from hil.clock import CPU_LATENCY_DEVICE, current_cpu_latency_us
 from hil.closed_loop import run_in_process
 from hil.codecs.can import DBC_DIR
 from hil.logs import read_candump, read_tlog
@@ -168,7 +170,9 @@ def test_wire_logs_decode_to_the_states_csv_values(lockstep_runs):
 
 def test_realtime_smoke_orders_flow_and_states_advance(tmp_path):
     # start 20 deg off the track so the autopilot must steer: a rudder order has to come back
-    path = write_scenario(tmp_path, duration=4.0, heading=6.56)
+    # and hold the CPUs' wake-up latency at 0 us while it runs ([wire] rt_cpu_latency_us)
+    path = write_scenario(tmp_path, duration=4.0, heading=6.56, extra="[wire]\nrt_cpu_latency_us = 0\n")
+    limit_before = current_cpu_latency_us()
     metrics = run_over_wire(load_scenario(path), path, mode="realtime", speed=1.0, out_dir=tmp_path / "rt")
     rows = read_states_csv(tmp_path / "rt" / "states.csv")
     assert 30 <= len(rows) <= 42                      # 10 Hz for 4 s of wall-clock time
@@ -186,7 +190,16 @@ def test_realtime_smoke_orders_flow_and_states_advance(tmp_path):
         stats = json.loads((tmp_path / "rt" / name).read_text())
         assert stats.get("rehearsals", 0) >= 25, (name, stats.get("rehearsals"))
     for name in ("plant-emulator.stderr", "autopilot.stderr"):
-        assert "rehearsal switched off" not in (tmp_path / "rt" / name).read_text()
+        err = (tmp_path / "rt" / name).read_text()
+        assert "rehearsal switched off" not in err
+        # each program said what became of the wake-up latency limit: held where the device is
+        # writable (Linux, root), else why not; and it was dropped with the programs
+        program = name.split(".")[0]
+        if os.access(CPU_LATENCY_DEVICE, os.W_OK):
+            assert f"{program}: CPU wake-up latency held at 0 us" in err
+        else:
+            assert f"{program}: CPU wake-up latency not limited" in err
+    assert current_cpu_latency_us() == limit_before
     # the autopilot held its orders to the fixed output instant (0.8 ms after the heading, default)
     pilot = json.loads((tmp_path / "rt" / "autopilot_stats.json").read_text())
     assert pilot["output_phase_ms"] == pytest.approx(0.8) and pilot["ready_samples"] >= 25

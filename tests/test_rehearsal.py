@@ -227,6 +227,8 @@ def test_spin_polls_resolution(requested, lockstep, cpus, expected):
     (["--rt-spin-ms", "nan"], "--rt-spin-ms: 0 to under 1000 ms expected, got nan"),
     (["--rt-priority", "120"], "--rt-priority: a priority 0..99 (0 = normal scheduling) expected, got 120"),
     (["--rt-priority", "high"], "--rt-priority: a priority 0..99 (0 = normal scheduling) expected, got 'high'"),
+    (["--rt-cpu-latency-us", "-1"], "--rt-cpu-latency-us: a latency 0..1000000 us expected, got -1"),
+    (["--rt-cpu-latency-us", "low"], "--rt-cpu-latency-us: a latency 0..1000000 us expected, got 'low'"),
 ])
 def test_bad_timing_flags_are_named(program, flag, needle):
     res = subprocess.run([sys.executable, "-m", program, *flag], capture_output=True, text=True, timeout=30)
