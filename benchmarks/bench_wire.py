@@ -68,17 +68,6 @@ while True:
 """
 
 
-def steal_seconds() -> float | None:
-    """CPU time the hypervisor has taken from this (virtual) machine since boot, all CPUs
-    (/proc/stat `steal`, in USER_HZ ticks); None where the system does not say."""
-    try:
-        with open("/proc/stat") as f:
-            fields = f.readline().split()
-        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
-    except (OSError, IndexError, ValueError):
-        return None
-
-
 def udp_round_trip(samples: int = 2000, size: int = 64) -> list[float]:
     """Raw loopback UDP round trips (s) to an echo process: the floor under any wire latency."""
     echo = subprocess.Popen([sys.executable, "-c", _ECHO], stdout=subprocess.PIPE, text=True)
@@ -183,14 +172,13 @@ def realtime_bench(out: pathlib.Path, duration: float, rt_priority: int, extra: 
     rtt = timing_summary(udp_round_trip())
     flags = ((["--rt-priority", str(rt_priority)] if rt_priority else [])
              + (["--rt-cpu-latency-us", str(cpu_latency_us)] if cpu_latency_us >= 0 else []) + extra)
-    steal0 = steal_seconds()
     metrics = run_over_wire(load_scenario(path), path, mode="realtime", speed=1.0, out_dir=out, progress=False,
                             child_args={"plant-emulator": flags, "autopilot": flags + list(pilot_extra)})
     notes = (out / "plant-emulator.stderr").read_text().splitlines()
     sched = next((line.split(": ", 1)[1] for line in notes if "SCHED" in line or "scheduling" in line), "normal scheduling")
     sched += ", " + next((line.split(": ", 1)[1] for line in notes if "wake-up latency" in line),
                          "CPU wake-up latency not limited")
-    steal = steal_seconds() - steal0 if steal0 is not None else None
+    steal = metrics.get("host_steal_ms")  # the runner's, over the run (None where not known)
     rtt_after = timing_summary(udp_round_trip())
     tail = jitter_tail(out / "timing.csv")
     if detail:
@@ -219,7 +207,7 @@ def realtime_bench(out: pathlib.Path, duration: float, rt_priority: int, extra: 
               f"{tail['over']} of {tail['samples']}, {tail['stalled']} of them next to a tick the plant itself "
               "sent over 0.5 ms late (the machine stalled, not the wire)")
         if steal is not None:
-            print(f"  steal time during the run: {1000.0 * steal:.0f} ms of CPU taken by the hypervisor "
+            print(f"  steal time during the run: {steal:.0f} ms of CPU taken by the hypervisor "
                   "(stalls no program here can avoid; 0 on bare metal or a quiet host)")
         late = pilot.get("orders_after_output_instant", 0)
         if pilot.get("output_phase_ms"):
@@ -228,7 +216,7 @@ def realtime_bench(out: pathlib.Path, duration: float, rt_priority: int, extra: 
         print(f"  goals: latency p99 {verdict(metrics['latency_p99_ms'], GOAL_LATENCY_P99_MS, False)}, "
               f"jitter p99 {verdict(metrics['jitter_p99_ms'], GOAL_JITTER_P99_MS, False)}")
     return {**{k: metrics[k] for k in ("latency_p50_ms", "latency_p99_ms", "jitter_p50_ms", "jitter_p99_ms")},
-            "jitter_p95_ms": tail["jitter_p95_ms"], "steal_ms": None if steal is None else 1000.0 * steal}
+            "jitter_p95_ms": tail["jitter_p95_ms"], "steal_ms": steal}
 
 
 def main(argv=None) -> int:

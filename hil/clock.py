@@ -16,10 +16,11 @@ Both programs run one loop whatever the mode; only the clock object differs:
 for the latency and jitter figures the bench reports (metrics.json ``*_p50_ms`` / ``*_p99_ms``; the
 plant computes the samples, `plant_emulator.emulator.answer_samples`); `wait_readable` (select with
 optional busy polling), `set_realtime_priority` (SCHED_FIFO) and `CpuWakeupLatency` (PM QoS: idle
-CPUs poll instead of sleeping) are the OS-facing helpers both programs use for their waits;
-`kernel_receive_wall` reads when the last datagram on a socket arrived in the kernel (Linux), and `realtime_to_wall` moves such a stamp (CLOCK_REALTIME, as python-can's
-udp_multicast and SocketCAN stamp frames too) onto the `perf_counter` clock the loops time
-themselves with.
+CPUs poll instead of sleeping) are the OS-facing helpers both programs use for their waits, and
+`steal_seconds` the CPU time a hypervisor took, which the bench reports beside them;
+`kernel_receive_wall` reads when the last datagram on a socket arrived in the kernel (Linux), and
+`realtime_to_wall` moves such a stamp (CLOCK_REALTIME, as python-can's udp_multicast and SocketCAN
+stamp frames too) onto the `perf_counter` clock the loops time themselves with.
 
 Socket time-outs are not clock readings: in lockstep a time-out is only a safety net against a peer
 that has gone, never an input to the simulation.
@@ -210,6 +211,21 @@ def set_realtime_priority(priority: int) -> str:
     except OSError as exc:
         return f"SCHED_FIFO {priority} refused ({exc.strerror}); normal scheduling (run as root or grant CAP_SYS_NICE)"
     return f"SCHED_FIFO priority {priority}"
+
+
+def steal_seconds() -> float | None:
+    """CPU time the hypervisor has taken from this (virtual) machine since boot, all CPUs: time a
+    virtual CPU was ready to run and the host ran something else (/proc/stat `steal`, counted in
+    USER_HZ ticks, 10 ms here). 0 on bare metal; None where the system does not say. The guest's
+    load average cannot show it, and no program in the guest can avoid it."""
+    import os
+
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
 
 
 CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"

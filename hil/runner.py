@@ -38,6 +38,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from hil.clock import steal_seconds
 from hil.errors import ConfigError, UserError, WireSetupError
 
 # wire defaults when the scenario has no [wire] table
@@ -390,6 +391,7 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
         timeout_s = START_TIMEOUT_S * 2 + (sim / speed * 1.5 + 30 if mode != "lockstep" else sim * 0.2 + 60)
     bar = Progress(progress, scenario.duration_s, f"{scenario.name} ({mode})")
     children = [plant, autopilot]
+    steal_before = steal_seconds() if mode != "lockstep" else None
     try:
         plant.start()
         plant.wait_line("LISTENING", START_TIMEOUT_S)
@@ -444,6 +446,11 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
         for key in ("latency_p50_ms", "latency_p99_ms", "latency_max_ms", "jitter_p50_ms", "jitter_p99_ms",
                     "jitter_max_ms"):
             metrics[key] = stats.get(key)
+        # the CPU time the hypervisor took from this machine meanwhile: stalls no program can avoid,
+        # beside the figures they explain (0 on bare metal; None where the system does not say)
+        steal_after = steal_seconds()
+        metrics["host_steal_ms"] = (round(1000.0 * (steal_after - steal_before), 1)
+                                    if steal_before is not None and steal_after is not None else None)
     metrics["lockstep_timeouts"] = stats.get("lockstep_timeouts", 0)
     write_metrics_json(out / "metrics.json", metrics)
     report = build_report(out, info, metrics)

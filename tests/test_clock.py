@@ -2,6 +2,7 @@
 timing statistics are right on hand-computed samples."""
 
 import math
+import os
 import socket
 import sys
 import time
@@ -184,3 +185,16 @@ def test_cpu_wakeup_latency_that_cannot_be_held_says_why_and_never_raises(tmp_pa
     assert not refused.held
     refused.release()  # releasing what was never held is harmless
     assert current_cpu_latency_us(str(tmp_path / "no_such_device")) is None
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc/stat is Linux's")
+def test_steal_seconds_reads_the_hypervisors_share_and_never_goes_back():
+    from hil.clock import steal_seconds
+
+    first = steal_seconds()
+    busy_until = time.perf_counter() + 0.05
+    while time.perf_counter() < busy_until:
+        pass
+    second = steal_seconds()
+    assert first is not None and 0.0 <= first <= second
+    assert second - first < 0.05 * (os.cpu_count() or 1) + 0.02  # at most all CPUs' time

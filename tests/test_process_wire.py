@@ -183,6 +183,11 @@ def test_realtime_smoke_orders_flow_and_states_advance(tmp_path):
     assert max(abs(r["rudder_order_deg"]) for r in rows[5:]) > 1.0   # and the rudder order
     assert max(abs(r["rudder_deg"]) for r in rows) > 0.5      # the gear followed it
     assert metrics["mode"] == "realtime"
+    # the hypervisor's steal over the run is reported beside the timing figures (Linux: a number)
+    on_disk = json.loads((tmp_path / "rt" / "metrics.json").read_text())
+    if sys.platform.startswith("linux"):
+        assert isinstance(metrics["host_steal_ms"], float) and 0.0 <= metrics["host_steal_ms"] < 1000.0 * 4 * 2
+        assert on_disk["host_steal_ms"] == metrics["host_steal_ms"]
     for key in ("latency_p50_ms", "latency_p99_ms", "jitter_p50_ms", "jitter_p99_ms"):
         assert metrics[key] is not None and metrics[key] >= 0
     # both programs rehearsed (cache warming) before most ticks, without a word on stderr
