@@ -46,6 +46,10 @@ def build_parser() -> argparse.ArgumentParser:
                    default=None, metavar="MS",
                    help="realtime: with no heading for MS (simulated time), order rudder midships and hold "
                         "the rpm until it is back (default 2000; 0 = never)")
+    p.add_argument("--position-timeout-ms", type=milliseconds_arg(lambda ms: 0 <= ms <= 3_600_000, "0 (off) to 3600000 ms"),
+                   default=None, metavar="MS",
+                   help="with no new position fix for MS (simulated time), alert on stderr and by STATUSTEXT "
+                        "and steer on dead reckoning until a fix is back (default 5000; 0 = never)")
     add_runtime_arguments(p)
     return p
 
@@ -70,7 +74,8 @@ def main(argv=None) -> int:
                                  spin_polls=args.spin_polls, rehearse_s=rehearsal_lead(args),
                                  **ms_option("rt_spin_s", args.rt_spin_ms),
                                  **ms_option("output_phase_s", args.output_phase_ms, zero=None),
-                                 **ms_option("heading_timeout_s", args.heading_timeout_ms, zero=None))
+                                 **ms_option("heading_timeout_s", args.heading_timeout_ms, zero=None),
+                                 **ms_option("position_timeout_s", args.position_timeout_ms, zero=None))
         cpu_limit = apply_realtime_tuning("autopilot", args)
         service = AutopilotService(config, options)
         signal.signal(signal.SIGTERM, on_signal)

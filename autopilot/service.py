@@ -38,8 +38,14 @@ later leave at once and are counted (``orders_after_output_instant``); the wait 
 never sleeps. ``--output-phase-ms 0`` sends as soon as ready. Lockstep never holds.
 
 Heading lost (realtime/accelerated): with no heading for ``--heading-timeout-ms`` (default 2000 ms of
-simulated time) the gear gets the final order below (midships, RPM held) once, and a line on stderr;
+simulated time) the gear gets the final order below (midships, RPM held) once, and an alert;
 steering resumes with the next heading. Lockstep never times out: there the plant sets the pace.
+
+Position lost (every mode, simulated time): with no new GNSS fix for ``--position-timeout-ms``
+(default 5000 ms) an alert says so; the navigation keeps carrying the last fix forward with the last
+speed and course over ground (dead reckoning), so steering goes on, and a second alert says when a
+fix is back. Alerts are a line on stderr and a STATUSTEXT (severity CRITICAL for the heading, WARNING
+for the position, NOTICE when back) on the MAVLink link and to the ground station.
 
 Start-up: until the first heading comes in, a HEARTBEAT every 0.25 s of wall time (then once per
 simulated second, as above), so a plant-emulator or ground station started after the autopilot finds
@@ -102,6 +108,7 @@ class ServiceOptions:
     rehearse_s: float | None = 0.002  # realtime: rehearse the tick this long before the next heading; None = never
     output_phase_s: float | None = 0.0008  # realtime: orders leave this long after the heading came in; None = when ready
     heading_timeout_s: float | None = 2.0  # realtime: simulated s without a heading before midships; None = never
+    position_timeout_s: float | None = 5.0  # simulated s without a new fix before the position-lost alert; None = never
 
 
 class Stop(StopRequested):
@@ -137,6 +144,7 @@ class AutopilotService:
         self.ready_s: list[float] = []  # realtime: heading in -> orders ready to leave, wall seconds per tick
         self._last_tick_wall: float | None = None
         self._heading_lost = False      # realtime: the heading stopped and the gear was sent midships
+        self._position_lost = False     # no new fix for position_timeout_s: steering on dead reckoning
         self._rx_wall = 0.0             # realtime: when the last poll that found data returned
         self._output_at: float | None = None  # realtime: the wall instant this tick's orders leave
         self.costs = PhaseTimer(options.profile_costs)
@@ -316,11 +324,25 @@ class AutopilotService:
         """Realtime: no heading for ``heading_timeout_s`` (the gyro, its bus or the plant is gone): the
         gear gets the final order (midships, RPM held) once, said on stderr; the ticks, and the
         orders, resume with the next heading."""
-        print(f"autopilot: no heading for {silent_s:.1f} s: rudder midships, rpm held, until it is back",
-              file=sys.stderr)
+        self.alert(f"no heading for {silent_s:.1f} s: rudder midships, rpm held, until it is back",
+                   "Heading lost: rudder midships", mav.mavlink2.MAV_SEVERITY_CRITICAL)
         self.send_final_order()
         self.stats["heading_lost"] += 1
         self._heading_lost = True
+
+    def alert(self, line: str, statustext: str, severity: int) -> None:
+        """An operator alert: `line` on stderr, and `statustext` (at most 50 characters, MAVLink's
+        limit) as STATUSTEXT on the MAVLink link and to the ground station, where MAVProxy or
+        QGroundControl show it (and the plant's tlog records it). Sending is best effort: an alert
+        must not stop the steering."""
+        print(f"autopilot: {line}", file=sys.stderr)
+        text = statustext[:50].encode("ascii", "replace")
+        for link in (self.mav, self.gcs):
+            if link is not None:
+                try:
+                    link.mav.statustext_send(severity, text)
+                except Exception as exc:
+                    print(f"autopilot: alert not sent on {link.url} ({exc})", file=sys.stderr)
 
     def send_final_order(self) -> None:
         """Midships, RPM held: what a field autopilot leaves the gear with when it is stopped."""
@@ -443,10 +465,23 @@ class AutopilotService:
         if self.opt.fault_crash_at_s is not None and t >= self.opt.fault_crash_at_s:
             raise RuntimeError(f"fault injection: autopilot crashes at t={t:.2f} s (--fault-crash-at)")
         if self._heading_lost:
-            print("autopilot: heading back: steering again", file=sys.stderr)
+            self.alert("heading back: steering again", "Heading back: steering", mav.mavlink2.MAV_SEVERITY_NOTICE)
             self._heading_lost = False
         if self._new_fix:
             self.fix_t, self._new_fix = t, False
+            if self._position_lost:
+                self._position_lost = False
+                self.alert("position back: steering on the fixes again", "Position back",
+                           mav.mavlink2.MAV_SEVERITY_NOTICE)
+        elif (self.opt.position_timeout_s and not self._position_lost and self.fix_t is not None
+              and t - self.fix_t >= self.opt.position_timeout_s):
+            # the navigation carries the last fix forward with the last ground velocity; say so, as
+            # an autopilot must when its track is no longer measured (a course change goes unseen)
+            self._position_lost = True
+            self.stats["position_lost"] += 1
+            self.alert(f"no position fix for {t - self.fix_t:.1f} s: dead reckoning from the last one "
+                       "with the last speed and course over ground", "Position lost: dead reckoning",
+                       mav.mavlink2.MAV_SEVERITY_WARNING)
         meas = Measurements(t=t, lat_deg=self.lat, lon_deg=self.lon, heading_rad=self.heading,
                             yaw_rate_radps=self.yaw_rate, sog_mps=self.sog, cog_rad=self.cog,
                             rudder_rad=self.rudder, rpm=self.rpm, fix_t=self.fix_t)

@@ -3,7 +3,9 @@ be opened, a scenario error in the bench's own tables, a child that dies (named,
 stderr, the other one stopped). And the autopilot process on its own: SIGTERM gives a final midships
 order on the bus and exit status 0."""
 
+import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -201,6 +203,82 @@ def test_autopilot_sends_midships_when_the_heading_is_lost_and_steers_again_when
         if proc.poll() is None:
             proc.kill()
         bus.shutdown()
+
+
+def test_autopilot_alerts_when_the_position_is_lost_steers_on_dead_reckoning_and_when_it_is_back(tmp_path):
+    # a GNSS receiver (here: this test on the bus) that stops while the gyro goes on: after
+    # --position-timeout-ms an alert on stderr and as STATUSTEXT to the ground station, orders keep
+    # coming (dead reckoning), and a second alert when the fixes are back
+    from autopilot.config import autopilot_config_to_toml
+    from hil.closed_loop import autopilot_config_from_scenario
+    from hil.codecs.mavlink import open_mavlink
+
+    scenario = load_scenario(write_scenario(tmp_path, duration=30.0))
+    config_path = tmp_path / "autopilot.toml"
+    config_path.write_text(autopilot_config_to_toml(autopilot_config_from_scenario(scenario)))
+    bus_spec = f"udp_multicast:{free_udp6_port()}"
+    bus = open_bus(bus_spec)
+    profile = CanProfile.load("default")
+    ports = []
+    for _ in range(2):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            ports.append(s.getsockname()[1])
+    gcs = open_mavlink(f"udpin:127.0.0.1:{ports[1]}", 255, 190)
+    stats_path = tmp_path / "stats.json"
+    proc = subprocess.Popen([sys.executable, "-m", "autopilot", "--config", str(config_path), "--mode", "realtime",
+                             "--bus", bus_spec, "--mavlink", f"udpout:127.0.0.1:{ports[0]}",
+                             "--gcs", f"udpout:127.0.0.1:{ports[1]}", "--position-timeout-ms", "400",
+                             "--stats", str(stats_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lat0, lon0 = scenario.origin.lat_deg, scenario.origin.lon_deg
+    rudder = []
+
+    def feed(seconds, with_position):
+        # 10 Hz, the heading 20 deg off the route's course so the rudder works; rudder orders collected
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            sent = ({"lat": lat0, "lon": lon0}, {"cog": 0.8, "sog": 7.0}) if with_position else ()
+            for values in sent + ({"yaw_rate": 0.0}, {"heading": 0.8}):
+                for frame in profile.encode(values, 0x10):
+                    bus.send(frame)
+            until = time.monotonic() + 0.1
+            while time.monotonic() < until:
+                frame = bus.recv(timeout=0.02)
+                decoded = profile.decode_frame(frame, sources=(0x20,)) if frame is not None else None
+                if decoded is not None and decoded.values.get("rudder_order") is not None:
+                    rudder.append((with_position, decoded.values["rudder_order"]))
+
+    def statustexts(seconds):
+        texts, end = [], time.monotonic() + seconds
+        while time.monotonic() < end:
+            msg = gcs.recv(timeout=0.05)
+            if msg is not None and msg.get_type() == "STATUSTEXT":
+                texts.append((msg.severity, msg.text))
+        return texts
+
+    try:
+        assert proc.stdout.readline().strip() == "READY"
+        feed(1.0, True)
+        assert statustexts(0.1) == []                  # fixes coming: no alert
+        feed(1.0, False)                               # the receiver is gone for 1 s, the gyro is not
+        lost = statustexts(0.1)
+        feed(0.5, True)
+        back = statustexts(0.2)
+        assert lost == [(4, "Position lost: dead reckoning")]   # MAV_SEVERITY_WARNING
+        assert back == [(5, "Position back")]                   # MAV_SEVERITY_NOTICE
+        without = [value for had_fix, value in rudder if not had_fix]
+        assert len(without) >= 7 and any(value != 0.0 for value in without)   # it steered on meanwhile
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=10) == 0
+        err = proc.stderr.read()
+        assert re.search(r"autopilot: no position fix for 0\.[45] s: dead reckoning", err) and "position back" in err, err
+        assert json.loads(stats_path.read_text())["position_lost"] == 1
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        bus.shutdown()
+        gcs.close()
 
 
 def test_an_autopilot_started_before_the_plant_keeps_announcing_itself(tmp_path):
