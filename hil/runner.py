@@ -101,6 +101,20 @@ def wire_config(table: dict | None, source="scenario") -> WireConfig:
     return WireConfig(**values)
 
 
+def _preload_plotting() -> None:
+    """Import matplotlib (0.4-0.5 s, the biggest part of the report's cost) while the two programs
+    start: the plant and then the autopilot import their own modules one after the other, so one of
+    the two cores is idle meanwhile, while during the run both are busy. The report then finds it
+    imported; a failure here is left for the report to raise itself."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot  # noqa: F401
+    except Exception:
+        pass
+
+
 def realtime_tuning_flags(wire: WireConfig, mode: str) -> list[str]:
     """The OS tuning flags `[wire]` gives both programs: none in lockstep (its handshake sets the pace
     and its waits spin already), else ``--rt-priority`` and ``--rt-cpu-latency-us`` as configured.
@@ -394,6 +408,7 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
     steal_before = steal_seconds() if mode != "lockstep" else None
     try:
         plant.start()
+        threading.Thread(target=_preload_plotting, name="preload-matplotlib", daemon=True).start()
         plant.wait_line("LISTENING", START_TIMEOUT_S)
         autopilot.start()
         autopilot.wait_line("READY", START_TIMEOUT_S, others=(plant,))
