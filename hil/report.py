@@ -6,6 +6,8 @@ Inputs, all in the run directory:
 - ``states.csv`` — the fixed columns of `hil.records` (t_s, north_m, east_m, lat_deg, lon_deg,
   heading_deg, u_mps, v_mps, r_degps, rudder_deg, rudder_order_deg, rpm, rpm_order, xte_m, wp_index);
 - ``metrics.json`` — `hil.metrics.compute_metrics` output (plus latency/jitter keys of a realtime run);
+- the autopilot's alerts (STATUSTEXT in ``mavlink.tlog``: heading or position lost and back), if any,
+  as ``plant_stats.json`` lists them (``alerts``), or read from the tlog without it;
 - ``run.json`` — the run's manifest written by the bench: scenario name, mode, route (start and
   waypoints, north/east metres), switching radius, ship name, Lpp and beam. Without it the plots
   still draw the track, only without the planned route and outlines.
@@ -200,6 +202,41 @@ def _fmt(v) -> str:
     return str(v)
 
 
+_SEVERITIES = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG")  # MAV_SEVERITY 0..7
+
+
+def severity_name(severity: int) -> str:
+    return _SEVERITIES[severity] if 0 <= severity < len(_SEVERITIES) else str(severity)
+
+
+def read_alerts(tlog_path) -> list[tuple[float, str, str]]:
+    """(simulated t, severity name, text) of every STATUSTEXT in a run's tlog: the autopilot's alerts
+    (heading or position lost and back; docs/field.md). Empty without a tlog. It parses the whole
+    log (about 2 s for the seed route's 4 MB), so the report takes the same list from
+    `plant_stats.json` (`alerts`, kept by the plant as they arrive) and reads the tlog only without it."""
+    path = pathlib.Path(tlog_path)
+    if not path.exists():
+        return []
+    from hil.logs import read_tlog
+
+    return [(float(t), severity_name(msg.severity), str(msg.text).rstrip("\x00"))
+            for t, msg in read_tlog(path) if msg.get_type() == "STATUSTEXT"]
+
+
+def run_alerts(out_dir) -> list[tuple[float, str, str]]:
+    """A run directory's alerts: from `plant_stats.json` when it has them, else from the tlog."""
+    out_dir = pathlib.Path(out_dir)
+    stats_path = out_dir / "plant_stats.json"
+    if stats_path.exists():
+        try:
+            recorded = json.loads(stats_path.read_text()).get("alerts")
+        except (OSError, ValueError):
+            recorded = None
+        if isinstance(recorded, list):
+            return [(float(t), severity_name(int(sev)), str(text)) for t, sev, text in recorded]
+    return read_alerts(out_dir / "mavlink.tlog")
+
+
 def write_report_md(out_dir, info: RunInfo, metrics: dict) -> pathlib.Path:
     out_dir = pathlib.Path(out_dir)
     lines = [f"# Run report: {info.name}", ""]
@@ -217,6 +254,11 @@ def write_report_md(out_dir, info: RunInfo, metrics: dict) -> pathlib.Path:
         lines += ["", "## Per leg", "", "| leg | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
         for i, leg in enumerate(legs, start=1):
             lines.append(f"| {leg.get('leg', i)} | " + " | ".join(_fmt(leg.get(k)) for k in keys) + " |")
+    alerts = run_alerts(out_dir)
+    if alerts:
+        lines += ["", "## Alerts (the autopilot's STATUSTEXT, as in mavlink.tlog)", "", "| t (s) | severity | text |",
+                  "|---|---|---|"]
+        lines += [f"| {t:.1f} | {severity} | {text} |" for t, severity, text in alerts]
     lines += ["", "## Track (as the seed paper's Fig. 6)", "", "![track](track.png)", "",
               "## Time series (as the seed paper's Fig. 7)", "", "![time series](timeseries.png)", ""]
     files = [p.name for p in sorted(out_dir.iterdir()) if p.is_file() and p.name != "report.md"]

@@ -78,7 +78,7 @@ from hil.scenario import Scenario
 from plant_emulator.environment import Environment
 from plant_emulator.model import PlantState
 from plant_emulator.propulsion import self_propulsion_rps
-from plant_emulator.sensors import SensorSuite, Truth, sensor_config
+from plant_emulator.sensors import SensorSuite, Truth, heading_outages_block_lockstep, sensor_config
 from plant_emulator.ships import load_ship
 from plant_emulator.simulator import Simulator
 
@@ -178,7 +178,9 @@ class PlantEmulator:
         self.ship = load_ship(scenario.ship)
         self.dt = scenario.dt_s
         self.steps_per_tick = max(1, round(scenario.control_period_s / self.dt))
-        self.sensors = SensorSuite(sensor_config(scenario.sensors, self.dt, scenario.control_period_s, scenario.path))
+        sensors = sensor_config(scenario.sensors, self.dt, scenario.control_period_s, scenario.path)
+        heading_outages_block_lockstep(sensors, options.mode, scenario.path)
+        self.sensors = SensorSuite(sensors)
         self.sim = Simulator(self.ship, env=environment_of(scenario), dt=self.dt, state=initial_state_of(scenario, self.ship))
         self.clock = make_clock(options.mode, options.speed if options.mode == "accelerated" else None)
         self.spin_polls = spin_polls_for(options.spin_polls, self.clock.lockstep)
@@ -195,6 +197,7 @@ class PlantEmulator:
         self.xte_m = 0.0
         self.wp_index = 1
         self.mission_complete = False
+        self.alerts: list = []  # the autopilot's STATUSTEXT alerts: [t, severity (MAV_SEVERITY), text]
         self.last_answer_usec = -1
         self.stats = Counter()
         self.costs = PhaseTimer(options.profile_costs)
@@ -383,6 +386,8 @@ class PlantEmulator:
                 self.rudder_order, self.rpm_order = orders.rudder_order_rad, orders.rpm_order
         elif mtype == "NAV_CONTROLLER_OUTPUT":
             self.xte_m = float(msg.xtrack_error)
+        elif mtype == "STATUSTEXT":
+            self.alerts.append([self._now(), int(msg.severity), str(msg.text).rstrip("\x00")])
         elif mtype == "MISSION_CURRENT":
             self.wp_index = int(msg.seq)
             if getattr(msg, "mission_state", 0) == MISSION_STATE_COMPLETE:
@@ -635,7 +640,7 @@ class PlantEmulator:
         stats = {"mode": self.clock.mode, "speed": None if self.clock.lockstep else self.clock.speed,
                  "steps": steps, "ticks": self.ticks_done, "orders": self.opt.orders,
                  "mission_complete": self.mission_complete, **{k: v for k, v in self.stats.items()},
-                 "can_stats": dict(self.profile.stats)}
+                 "can_stats": dict(self.profile.stats), "alerts": self.alerts}
         if not self.clock.lockstep:
             period_wall = self.scenario.control_period_s / self.clock.speed
             # the first answer waited for the autopilot's start: left out of the summaries

@@ -10,14 +10,18 @@ Four sensors, configured by the scenario's optional `[sensors]` table:
 | `rudder` | rudder angle | 127245 position | `rudder_noise_deg` |
 | `shaft` | shaft speed | RAW_RPM; 127488 | `rpm_noise` |
 
-Each sensor table takes `rate_hz` (default: the control rate), `latency_s` (default 0) and its noise
-keys (default 0); `[sensors] seed` (default 1) seeds the noise, one independent generator per sensor so
+Each sensor table takes `rate_hz` (default: the control rate), `latency_s` (default 0), its noise
+keys (default 0) and `outages` (default none), the fault a HIL test injects most: a list of
+`[start_s, end_s]` windows of simulated time in which the sensor publishes nothing (a receiver that
+loses its fix, a gyro whose bus drops); it samples on meanwhile, so the noise after an outage is the
+same as without it; `[sensors] seed` (default 1) seeds the noise, one independent generator per sensor so
 a run is reproducible whatever the order of calls. Example::
 
     [sensors]
     seed = 7
     gnss = { rate_hz = 5, latency_s = 0.1, position_noise_m = 1.5 }
     heading = { heading_noise_deg = 0.1 }
+    gnss = { rate_hz = 5, outages = [[300.0, 330.0]] }    # 30 s without a fix
 
 Rules, checked with a `ConfigError` naming the field: every period (1 / rate_hz) and latency is a
 whole number of plant steps; the heading sensor's rate is the control rate (the default),
@@ -43,7 +47,7 @@ SENSORS = {
     "rudder": ("rudder_noise_deg",),
     "shaft": ("rpm_noise",),
 }
-_COMMON = ("rate_hz", "latency_s")
+_COMMON = ("rate_hz", "latency_s", "outages")
 
 
 @dataclass(frozen=True)
@@ -52,6 +56,11 @@ class SensorSpec:
     every_steps: int          # published every this many plant steps
     latency_steps: int        # transport delay in plant steps
     noise: dict = field(default_factory=dict)   # key -> 1 sigma, in the key's unit
+    outages: tuple = ()       # ((start_s, end_s), ...): publishes nothing at start_s <= t < end_s
+
+    def out_at(self, t: float) -> bool:
+        # a hair's tolerance: t is step * dt, and an outage from 20.0 s must cover the step at 20 s
+        return any(start - 1e-9 <= t < end - 1e-9 for start, end in self.outages)
 
     def rate_hz(self, dt: float) -> float:
         return 1.0 / (self.every_steps * dt)
@@ -92,7 +101,10 @@ def sensor_config(table: dict | None, dt: float, control_period_s: float, source
             raise ConfigError(source, f"sensors.{name}.{bad[0]}",
                               f"unknown key; expected one of {', '.join(_COMMON + noise_keys)}")
         values = {}
+        outages = _outages(sub.get("outages", []), source, f"sensors.{name}.outages")
         for key, value in sub.items():
+            if key == "outages":
+                continue
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ConfigError(source, f"sensors.{name}.{key}", f"expected a number, got {value!r}")
             if value < 0 or (key == "rate_hz" and value == 0):
@@ -107,8 +119,33 @@ def sensor_config(table: dict | None, dt: float, control_period_s: float, source
                               f"expected the control rate {1 / control_period_s:g} Hz: the autopilot's control "
                               f"tick is slaved to the heading sensor (and it is the lockstep tick marker)")
         latency = _whole_steps(values.get("latency_s", 0.0), dt, source, f"sensors.{name}.latency_s", "latency")
-        specs[name] = SensorSpec(name, every, latency, {k: values.get(k, 0.0) for k in noise_keys})
+        specs[name] = SensorSpec(name, every, latency, {k: values.get(k, 0.0) for k in noise_keys}, outages)
     return SensorsConfig(seed=seed, dt=dt, sensors=specs)
+
+
+def _outages(value, source, key: str) -> tuple:
+    """`outages`: a list of [start_s, end_s] with 0 <= start_s < end_s, finite."""
+    if not isinstance(value, list):
+        raise ConfigError(source, key, f"expected a list of [start_s, end_s] windows, got {value!r}")
+    windows = []
+    for i, window in enumerate(value):
+        ok = (isinstance(window, list) and len(window) == 2
+              and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in window))
+        if not ok or not 0 <= window[0] < window[1]:
+            raise ConfigError(source, f"{key}[{i}]",
+                              f"expected [start_s, end_s] with 0 <= start_s < end_s (simulated seconds), got {window!r}")
+        windows.append((float(window[0]), float(window[1])))
+    return tuple(sorted(windows))
+
+
+def heading_outages_block_lockstep(config: "SensorsConfig", mode: str, source="scenario") -> None:
+    """A heading outage in lockstep would stop the run: the heading reading is the lockstep tick
+    marker the autopilot answers. Raise the error that says so (realtime and accelerated are fine:
+    there the autopilot's heading time-out takes over)."""
+    if mode == "lockstep" and config.sensors["heading"].outages:
+        raise ConfigError(source, "sensors.heading.outages",
+                          "a heading outage stops a lockstep run (the heading is its tick marker); "
+                          "use --mode realtime or accelerated, or an outage of another sensor")
 
 
 @dataclass(frozen=True)
@@ -189,4 +226,6 @@ class SensorSuite:
                         queue.popleft()
                     if queue and queue[0][0] == step:
                         out.append(Reading(name, t, queue.popleft()[1]))
+            if out and out[-1].sensor == name and spec.outages and spec.out_at(t):
+                out.pop()  # sampled (the noise stays in step), not published
         return out

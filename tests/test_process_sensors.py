@@ -55,3 +55,41 @@ def test_noise_is_seeded_per_sensor_and_has_the_configured_sigma():
     assert north.std() == pytest.approx(2.0, rel=0.1)
     rudder = [r.values["rudder_rad"] - 0.001 * k for k, r in a if r.sensor == "rudder"]
     assert max(abs(x) for x in rudder) < 1e-12                            # other sensors stay exact
+
+
+def test_an_outage_publishes_nothing_in_its_window_and_leaves_the_rest_as_it_was():
+    table = {"seed": 3, "gnss": {"rate_hz": 5.0, "latency_s": 0.2, "position_noise_m": 1.0,
+                                 "outages": [[1.0, 2.0], [3.0, 3.4]]}}
+    plain = {"seed": 3, "gnss": {"rate_hz": 5.0, "latency_s": 0.2, "position_noise_m": 1.0}}
+    faulty = [(k, r) for k, r in run(sensor_config(table, 0.1, 0.1)) if r.sensor == "gnss"]
+    normal = [(k, r) for k, r in run(sensor_config(plain, 0.1, 0.1)) if r.sensor == "gnss"]
+    assert [k for k, _ in faulty] == [0, 2, 4, 6, 8, 20, 22, 24, 26, 28, 34, 36, 38]   # 10..19, 30..33 out
+    by_step = dict(normal)
+    assert all(r.values == by_step[k].values for k, r in faulty)   # the noise stayed in step
+    others = [r.values for _, r in run(sensor_config(table, 0.1, 0.1)) if r.sensor != "gnss"]
+    assert others == [r.values for _, r in run(sensor_config(plain, 0.1, 0.1)) if r.sensor != "gnss"]
+
+
+@pytest.mark.parametrize("outages,field,needle", [
+    ([[2.0, 1.0]], "sensors.gnss.outages[0]", "0 <= start_s < end_s"),
+    ([[1.0]], "sensors.gnss.outages[0]", "got [1.0]"),
+    ([[0.0, 1.0], [5.0, float("nan")]], "sensors.gnss.outages[1]", "[start_s, end_s]"),
+    ("soon", "sensors.gnss.outages", "expected a list of [start_s, end_s] windows, got 'soon'"),
+])
+def test_bad_outages_are_named(outages, field, needle):
+    from hil.errors import ConfigError
+
+    with pytest.raises(ConfigError) as err:
+        sensor_config({"gnss": {"outages": outages}}, 0.1, 0.1, "s.toml")
+    assert f"s.toml: {field}: " in str(err.value) and needle in str(err.value)
+
+
+def test_a_heading_outage_is_refused_in_lockstep_only():
+    from hil.errors import ConfigError
+    from plant_emulator.sensors import heading_outages_block_lockstep
+
+    config = sensor_config({"heading": {"outages": [[5.0, 6.0]]}}, 0.1, 0.1, "s.toml")
+    with pytest.raises(ConfigError, match=r"s.toml: sensors.heading.outages: a heading outage stops a lockstep run"):
+        heading_outages_block_lockstep(config, "lockstep", "s.toml")
+    heading_outages_block_lockstep(config, "realtime", "s.toml")      # there the heading time-out acts
+    heading_outages_block_lockstep(sensor_config({"gnss": {"outages": [[5.0, 6.0]]}}, 0.1, 0.1), "lockstep")

@@ -228,6 +228,41 @@ def test_realtime_smoke_orders_flow_and_states_advance(tmp_path):
         assert len(parses) == len(latencies) and min(parses) >= 0.0
 
 
+def test_a_gnss_outage_is_alerted_dead_reckoned_through_and_reported(tmp_path):
+    # fault injection: no fix for 10 s of a lockstep run. The autopilot alerts after its 5 s
+    # position time-out, steers on dead reckoning, alerts when the fixes are back; the plant keeps
+    # the alerts, the tlog has them, and the report lists them
+    from hil.report import read_alerts
+
+    path = write_scenario(tmp_path, duration=40.0, extra="[sensors]\ngnss = { outages = [[10.0, 20.0]] }\n")
+    metrics = run_over_wire(load_scenario(path), path, mode="lockstep", out_dir=tmp_path / "out", progress=False)
+    out = tmp_path / "out"
+    alerts = json.loads((out / "plant_stats.json").read_text())["alerts"]
+    assert [(sev, text) for _t, sev, text in alerts] == [(4, "Position lost: dead reckoning"), (5, "Position back")]
+    assert alerts[0][0] == pytest.approx(14.9, abs=0.11) and alerts[1][0] == pytest.approx(20.0, abs=0.11)
+    logged = read_alerts(out / "mavlink.tlog")       # the tlog says the same (to its microseconds)
+    assert [(name, text) for _t, name, text in logged] == [("WARNING", alerts[0][2]), ("NOTICE", alerts[1][2])]
+    assert [t for t, _n, _x in logged] == pytest.approx([alerts[0][0], alerts[1][0]], abs=1e-5)
+    report = (out / "report.md").read_text()
+    assert "## Alerts" in report and "| WARNING | Position lost: dead reckoning |" in report
+    assert "| NOTICE | Position back |" in report
+    err = (out / "autopilot.stderr").read_text()
+    assert "no position fix for 5.0 s: dead reckoning" in err and "position back" in err
+    # dead reckoning on the first leg's straight line kept the track: XTE stayed small throughout
+    rows = read_states_csv(out / "states.csv")
+    assert max(abs(r["xte_m"]) for r in rows if 10.0 <= r["t_s"] <= 25.0) < 5.0
+    assert metrics["lockstep_timeouts"] == 0
+
+
+def test_a_heading_outage_in_lockstep_fails_before_anything_starts(tmp_path):
+    from hil.errors import ConfigError
+
+    path = write_scenario(tmp_path, duration=40.0, extra="[sensors]\nheading = { outages = [[10.0, 11.0]] }\n")
+    with pytest.raises(ConfigError, match="sensors.heading.outages: a heading outage stops a lockstep run"):
+        run_over_wire(load_scenario(path), path, mode="lockstep", out_dir=tmp_path / "out", progress=False)
+    assert not (tmp_path / "out" / "plant-emulator.stderr").exists()
+
+
 def test_lockstep_with_mavlink_sensors_and_orders_also_equals_the_in_process_run(lockstep_runs, tmp_path):
     # the autopilot reads HIL_GPS / HIL_STATE_QUATERNION, the plant applies HIL_ACTUATOR_CONTROLS
     path = write_scenario(tmp_path, extra='[wire]\nsource = "mavlink"\norders = "mavlink"\n')
