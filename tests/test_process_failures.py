@@ -142,9 +142,15 @@ def test_autopilot_sigterm_sends_a_final_midships_order_and_exits_0(tmp_path):
         bus.shutdown()
 
 
-def test_autopilot_sends_midships_when_the_heading_is_lost_and_steers_again_when_it_is_back(tmp_path):
-    # a gyro (here: this test on the bus) that goes silent for longer than --heading-timeout-ms: the
-    # gear gets rudder midships once, with a line on stderr; steering resumes with the next heading
+def free_udp4_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def autopilot_on_a_test_bus(tmp_path):
+    """An autopilot's config for the short scenario, and a bus of its own on which this test plays
+    the sensors: (scenario, config path, bus spec, open bus, CAN profile)."""
     from autopilot.config import autopilot_config_to_toml
     from hil.closed_loop import autopilot_config_from_scenario
 
@@ -152,11 +158,14 @@ def test_autopilot_sends_midships_when_the_heading_is_lost_and_steers_again_when
     config_path = tmp_path / "autopilot.toml"
     config_path.write_text(autopilot_config_to_toml(autopilot_config_from_scenario(scenario)))
     bus_spec = f"udp_multicast:{free_udp6_port()}"
-    bus = open_bus(bus_spec)
-    profile = CanProfile.load("default")
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    return scenario, config_path, bus_spec, open_bus(bus_spec), CanProfile.load("default")
+
+
+def test_autopilot_sends_midships_when_the_heading_is_lost_and_steers_again_when_it_is_back(tmp_path):
+    # a gyro (here: this test on the bus) that goes silent for longer than --heading-timeout-ms: the
+    # gear gets rudder midships once, with a line on stderr; steering resumes with the next heading
+    scenario, config_path, bus_spec, bus, profile = autopilot_on_a_test_bus(tmp_path)
+    port = free_udp4_port()
     proc = subprocess.Popen([sys.executable, "-m", "autopilot", "--config", str(config_path), "--mode", "realtime",
                              "--bus", bus_spec, "--mavlink", f"udpout:127.0.0.1:{port}", "--heading-timeout-ms", "500"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -209,21 +218,10 @@ def test_autopilot_alerts_when_the_position_is_lost_steers_on_dead_reckoning_and
     # a GNSS receiver (here: this test on the bus) that stops while the gyro goes on: after
     # --position-timeout-ms an alert on stderr and as STATUSTEXT to the ground station, orders keep
     # coming (dead reckoning), and a second alert when the fixes are back
-    from autopilot.config import autopilot_config_to_toml
-    from hil.closed_loop import autopilot_config_from_scenario
     from hil.codecs.mavlink import open_mavlink
 
-    scenario = load_scenario(write_scenario(tmp_path, duration=30.0))
-    config_path = tmp_path / "autopilot.toml"
-    config_path.write_text(autopilot_config_to_toml(autopilot_config_from_scenario(scenario)))
-    bus_spec = f"udp_multicast:{free_udp6_port()}"
-    bus = open_bus(bus_spec)
-    profile = CanProfile.load("default")
-    ports = []
-    for _ in range(2):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind(("127.0.0.1", 0))
-            ports.append(s.getsockname()[1])
+    scenario, config_path, bus_spec, bus, profile = autopilot_on_a_test_bus(tmp_path)
+    ports = [free_udp4_port(), free_udp4_port()]
     gcs = open_mavlink(f"udpin:127.0.0.1:{ports[1]}", 255, 190)
     stats_path = tmp_path / "stats.json"
     proc = subprocess.Popen([sys.executable, "-m", "autopilot", "--config", str(config_path), "--mode", "realtime",

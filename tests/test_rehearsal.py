@@ -121,7 +121,8 @@ def test_rehearsal_changes_no_setpoint_sends_nothing_and_moves_no_counter(twins)
     assert sent_by_ticks + drain_count(listener) >= 2 * 79  # the real ticks did send: rudder, TSC1 (+ extras)
 
 
-def test_a_failing_rehearsal_is_switched_off_and_said_once(twins, capsys):
+def primed_for_rehearsal(twins):
+    """The rehearsing autopilot of `twins` after two ticks of sensor frames, its rehearsal prepared."""
     (svc, _), _, sim_t = twins
     profile = CanProfile.load("default")
     for k in (1, 2):
@@ -129,6 +130,11 @@ def test_a_failing_rehearsal_is_switched_off_and_said_once(twins, capsys):
         for frame in sensor_frames(profile, k):
             svc._handle_can(frame)
     svc.prepare_rehearsal()
+    return svc
+
+
+def test_a_failing_rehearsal_is_switched_off_and_said_once(twins, capsys):
+    svc = primed_for_rehearsal(twins)
 
     def broken(*args, **kwargs):
         raise ValueError("boom")
@@ -148,13 +154,7 @@ def test_a_stop_signal_during_a_rehearsal_is_not_swallowed(twins, capsys):
     from autopilot.service import Stop
     from plant_emulator.__main__ import _Stopped
 
-    (svc, _), _, sim_t = twins
-    profile = CanProfile.load("default")
-    for k in (1, 2):
-        sim_t[0] = 0.1 * k
-        for frame in sensor_frames(profile, k):
-            svc._handle_can(frame)
-    svc.prepare_rehearsal()
+    svc = primed_for_rehearsal(twins)
     lead = svc.opt.rehearse_s
 
     def signalled(*args, **kwargs):
