@@ -322,7 +322,7 @@ class AutopilotService:
 
     def on_heading_lost(self, silent_s: float) -> None:
         """Realtime: no heading for ``heading_timeout_s`` (the gyro, its bus or the plant is gone): the
-        gear gets the final order (midships, RPM held) once, said on stderr; the ticks, and the
+        gear gets the final order (midships, RPM held) once, with an alert; the ticks, and the
         orders, resume with the next heading."""
         self.alert(f"no heading for {silent_s:.1f} s: rudder midships, rpm held, until it is back",
                    "Heading lost: rudder midships", mav.mavlink2.MAV_SEVERITY_CRITICAL)

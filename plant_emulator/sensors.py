@@ -19,9 +19,8 @@ a run is reproducible whatever the order of calls. Example::
 
     [sensors]
     seed = 7
-    gnss = { rate_hz = 5, latency_s = 0.1, position_noise_m = 1.5 }
+    gnss = { rate_hz = 5, latency_s = 0.1, position_noise_m = 1.5, outages = [[300.0, 330.0]] }  # 30 s without a fix
     heading = { heading_noise_deg = 0.1 }
-    gnss = { rate_hz = 5, outages = [[300.0, 330.0]] }    # 30 s without a fix
 
 Rules, checked with a `ConfigError` naming the field: every period (1 / rate_hz) and latency is a
 whole number of plant steps; the heading sensor's rate is the control rate (the default),
