@@ -474,7 +474,7 @@ class AutopilotService:
                 self.alert("position back: steering on the fixes again", "Position back",
                            mav.mavlink2.MAV_SEVERITY_NOTICE)
         elif (self.opt.position_timeout_s and not self._position_lost and self.fix_t is not None
-              and t - self.fix_t >= self.opt.position_timeout_s - 1e-9):  # tick times are sums of floats
+              and t - self.fix_t >= self.opt.position_timeout_s - 1e-9):  # 14.9 - 9.9 < 5.0 in floats
             # the navigation carries the last fix forward with the last ground velocity; say so, as
             # an autopilot must when its track is no longer measured (a course change goes unseen)
             self._position_lost = True

@@ -20,8 +20,8 @@
 
 3. Unless ``--no-compare``: each mode run again without its speed-ups (lockstep with
    ``--spin-polls 0``; realtime without the wake-up latency limit, then with the autopilot's
-   ``--output-phase-ms 0``, then also ``--no-rehearse``), and a table of them, so what the defaults buy is measured on the same machine
-   in the same minutes (docs/bench.md, Benchmark).
+   ``--output-phase-ms 0``, then also ``--no-rehearse``), and a table of them, so what the defaults
+   buy is measured on the same machine in the same minutes (docs/bench.md, Benchmark).
 
 The figures depend on the machine and on what else runs on it; the table says the load average,
 and for each realtime run the CPU time the hypervisor took from this virtual machine meanwhile

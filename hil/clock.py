@@ -264,8 +264,11 @@ class CpuWakeupLatency:
         except FileNotFoundError:
             self.note = f"CPU wake-up latency not limited ({self.device} not on this system)"
             return self.note
-        except OSError as exc:
+        except PermissionError as exc:
             self.note = f"CPU wake-up latency not limited ({self.device}: {exc.strerror}; run as root)"
+            return self.note
+        except OSError as exc:
+            self.note = f"CPU wake-up latency not limited ({self.device}: {exc.strerror})"
             return self.note
         try:
             os.write(fd, struct.pack("i", int(max_us)))
