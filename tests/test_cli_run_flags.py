@@ -1,5 +1,6 @@
 """`hil run` flags that are the bench's own (not the runner's): --bus, --speed, --in-process combinations."""
 
+import re
 import subprocess
 import sys
 
@@ -18,6 +19,10 @@ def hil(*args):
     (["--bus", "udp_multicast", "--in-process"], "--bus applies to the two-process run"),
     (["--speed", "5"], "--speed applies to --mode accelerated only"),
     (["--mode", "accelerated", "--speed", "-3"], "positive factor"),
+    (["--mode", "realtime", "--rt-priority", "120"], "--rt-priority: a priority 0..99 (0 = normal scheduling) expected, got 120"),
+    (["--mode", "realtime", "--rt-cpu-latency-us", "-1"], "--rt-cpu-latency-us: a latency 0..1000000 us expected, got -1"),
+    (["--rt-cpu-latency-us", "0"], "--rt-cpu-latency-us applies to --mode realtime or accelerated"),
+    (["--in-process", "--rt-priority", "20"], "--rt-priority applies to --mode realtime or accelerated"),
 ])
 def test_bad_flags_fail_fast_with_a_named_error(args, needle, tmp_path):
     res = hil("run", SEED, "--out", str(tmp_path / "o"), *args)
@@ -44,3 +49,22 @@ def test_autopilot_config_of_a_broken_scenario_names_the_field(tmp_path):
     bad.write_text(open(SEED).read().replace('name = "container_a"', 'name = 17'))
     res = hil("autopilot-config", str(bad))
     assert res.returncode == 2 and "ship.name" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_realtime_tuning_flags_reach_both_programs(tmp_path):
+    # `hil run --rt-priority --rt-cpu-latency-us` override [wire]; each program says what the OS granted
+    import os
+
+    from hil.clock import CPU_LATENCY_DEVICE
+
+    short = tmp_path / "short.toml"
+    short.write_text(re.sub(r"^duration_s = [0-9.]+", "duration_s = 2.0", open(SEED).read(), flags=re.M))
+    assert "duration_s = 2.0" in short.read_text()
+    res = hil("run", str(short), "--mode", "realtime", "--rt-priority", "20", "--rt-cpu-latency-us", "0",
+              "--out", str(tmp_path / "o"))
+    assert res.returncode == 0, res.stderr
+    for program in ("plant-emulator", "autopilot"):
+        err = (tmp_path / "o" / f"{program}.stderr").read_text()
+        assert f"{program}: SCHED_FIFO priority 20" in err or f"{program}: SCHED_FIFO 20 refused" in err, err
+        expected = "held at 0 us" if os.access(CPU_LATENCY_DEVICE, os.W_OK) else "not limited"
+        assert f"{program}: CPU wake-up latency {expected}" in err, err

@@ -13,6 +13,7 @@ import pathlib
 import sys
 
 from hil.errors import UserError
+from hil.process import cpu_latency_arg, rt_priority_arg
 
 
 def add_parser(sub) -> None:
@@ -27,6 +28,12 @@ def add_parser(sub) -> None:
     p.add_argument("--bus", default=None, metavar="SPEC",
                    help="CAN bus of the two-process run, overriding the scenario's [wire] bus: socketcan:vcan0 "
                         "(a Linux bench), socketcan:can0, udp_multicast (default; stays on this host)")
+    p.add_argument("--rt-priority", type=rt_priority_arg, default=None, metavar="N",
+                   help="realtime/accelerated: run both programs SCHED_FIFO at priority N (1-99; 0 = normal), "
+                        "overriding the scenario's [wire] rt_priority; needs root or CAP_SYS_NICE")
+    p.add_argument("--rt-cpu-latency-us", type=cpu_latency_arg, default=None, metavar="US",
+                   help="realtime/accelerated: both programs hold the CPU wake-up latency limit at US "
+                        "(0: idle CPUs poll), overriding [wire] rt_cpu_latency_us; needs root")
     p.add_argument("--out", default=None, help="output directory (default out/<scenario name>)")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     p.set_defaults(func=run_command)
@@ -47,6 +54,14 @@ def run_command(args) -> int:
         if args.in_process:
             raise UserError("--bus applies to the two-process run, not to --in-process (which has no wire)")
         scenario = dataclasses.replace(scenario, wire={**scenario.wire, "bus": args.bus})
+    tuning = {key: value for key, value in (("rt_priority", args.rt_priority),
+                                            ("rt_cpu_latency_us", args.rt_cpu_latency_us)) if value is not None}
+    if tuning:
+        if args.in_process or args.mode == "lockstep":
+            flag = "--" + next(iter(tuning)).replace("_", "-")
+            raise UserError(f"{flag} applies to --mode realtime or accelerated (lockstep sets its own pace, "
+                            "and --in-process has no programs)")
+        scenario = dataclasses.replace(scenario, wire={**scenario.wire, **tuning})
     if args.in_process:
         from hil.closed_loop import run_in_process_to_dir
 
