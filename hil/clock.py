@@ -258,7 +258,13 @@ class CpuWakeupLatency:
     def hold(self, max_us: int) -> str:
         import os
 
-        self.release()
+        if self._fd is not None:  # held already: a write updates the request (never a moment without it)
+            try:
+                os.write(self._fd, struct.pack("i", int(max_us)))
+            except OSError as exc:
+                return f"CPU wake-up latency still at the last limit ({self.device}: {exc.strerror})"
+            self.note = self._held_note(max_us)
+            return self.note
         try:
             fd = os.open(self.device, os.O_WRONLY)
         except FileNotFoundError:
@@ -277,9 +283,11 @@ class CpuWakeupLatency:
             self.note = f"CPU wake-up latency not limited ({self.device}: {exc.strerror})"
             return self.note
         self._fd = fd
-        self.note = (f"CPU wake-up latency held at {int(max_us)} us ({self.device}"
-                     + ("; idle CPUs poll)" if int(max_us) == 0 else ")"))
+        self.note = self._held_note(max_us)
         return self.note
+
+    def _held_note(self, max_us: int) -> str:
+        return f"CPU wake-up latency held at {int(max_us)} us ({self.device}" + ("; idle CPUs poll)" if int(max_us) == 0 else ")")
 
     def release(self) -> None:
         import os
