@@ -643,8 +643,9 @@ class PlantEmulator:
                  "can_stats": dict(self.profile.stats), "alerts": self.alerts}
         if not self.clock.lockstep:
             period_wall = self.scenario.control_period_s / self.clock.speed
+            per_tick = answer_samples(self.timing, period_wall)
             # the first answer waited for the autopilot's start: left out of the summaries
-            samples = [row for row in answer_samples(self.timing, period_wall) if row[0] is not None][1:]
+            samples = [row for row in per_tick if row[0] is not None][1:]
             stats.update(timing_summary([lat for lat, _j, _p in samples]).as_dict("latency"))
             stats.update(timing_summary([j for _l, j, _p in samples[1:]]).as_dict("jitter"))
             stats.update(timing_summary([p for _l, _j, p in samples if p is not None]).as_dict("answer_parse"))
@@ -652,25 +653,26 @@ class PlantEmulator:
                          .as_dict("publish"))
             stats.update(timing_summary([tick.late for tick in self.timing[1:]]).as_dict("tick_late"))
             stats["control_period_wall_s"] = period_wall
-            write_timing_csv(out / "timing.csv", self.timing, period_wall)
+            write_timing_csv(out / "timing.csv", self.timing, per_tick)
         if self.costs.enabled:
             stats["cost_ns"] = dict(self.costs.ns)
         (out / "plant_stats.json").write_text(json.dumps(stats, indent=2) + "\n")
 
 
-def write_timing_csv(path: pathlib.Path, ticks: list[TickTiming], period_wall: float) -> None:
+def write_timing_csv(path: pathlib.Path, ticks: list[TickTiming], samples: list[tuple]) -> None:
     """Realtime: one row per tick, the figures behind the latency and jitter summaries (docs/bench.md):
     the tick's wall instant on the machine's monotonic clock (`wall_s`, CLOCK_MONOTONIC as
     `time.perf_counter` on Linux, to line ticks up with other traces), how late its readings went out
     after its instant, how long sending them took, the sensor-to-setpoint latency of its answer and
-    the control-period jitter against the last answered tick (`answer_samples`; both blank where no
-    answer to that tick came), the plant's own delay from the answer's kernel stamp to having it
-    parsed, and how long before the instant the plant was done with the last step and began its final
-    spin to it (negative: it was still busy, or not running, at the instant)."""
+    the control-period jitter against the last answered tick (both blank where no answer to that tick
+    came), the plant's own delay from the answer's kernel stamp to having it parsed (these three from
+    `samples`, `answer_samples(ticks, period)` computed once by the caller), and how long before the
+    instant the plant was done with the last step and began its final spin to it (negative: it was
+    still busy, or not running, at the instant)."""
     with path.open("w", newline="") as f:
         out = csv.writer(f)
         out.writerow(["t_s", "wall_s", "tick_late_ms", "publish_ms", "latency_ms", "jitter_ms", "parse_ms",
                       "spin_lead_ms"])
-        for tick, (latency, jitter, parse) in zip(ticks, answer_samples(ticks, period_wall)):
+        for tick, (latency, jitter, parse) in zip(ticks, samples):
             out.writerow([f"{tick.t:.3f}", f"{tick.wall:.6f}"] + ["" if v is None else f"{1000.0 * v:.4f}"
                           for v in (tick.late, tick.publish, latency, jitter, parse, tick.spin_lead)])
