@@ -340,7 +340,7 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
 
     from autopilot.config import autopilot_config_to_toml
     from plant_emulator.emulator import AUTOPILOT_ADDRESS, PLANT_ADDRESS
-    from plant_emulator.sensors import heading_outages_block_lockstep, sensor_config
+    from plant_emulator.sensors import sensor_config
 
     if mode not in ("realtime", "accelerated", "lockstep"):
         raise UserError(f"unknown mode {mode!r}; expected realtime, accelerated or lockstep")
@@ -352,8 +352,7 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
     wire = wire_config(scenario.wire, scenario.path)
     ship = load_scenario_ship(scenario)
     config = autopilot_config_from_scenario(scenario, ship)
-    heading_outages_block_lockstep(sensor_config(scenario.sensors, scenario.dt_s, scenario.control_period_s,
-                                                 scenario.path), mode, scenario.path)
+    sensor_config(scenario.sensors, scenario.dt_s, scenario.control_period_s, scenario.path, mode=mode)
 
     # pre-flight: MAVLink port and bus, before any child starts
     if wire.mavlink_port:

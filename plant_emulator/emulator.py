@@ -78,7 +78,7 @@ from hil.scenario import Scenario
 from plant_emulator.environment import Environment
 from plant_emulator.model import PlantState
 from plant_emulator.propulsion import self_propulsion_rps
-from plant_emulator.sensors import SensorSuite, Truth, heading_outages_block_lockstep, sensor_config
+from plant_emulator.sensors import SensorSuite, Truth, sensor_config
 from plant_emulator.ships import load_ship
 from plant_emulator.simulator import Simulator
 
@@ -178,9 +178,8 @@ class PlantEmulator:
         self.ship = load_ship(scenario.ship)
         self.dt = scenario.dt_s
         self.steps_per_tick = max(1, round(scenario.control_period_s / self.dt))
-        sensors = sensor_config(scenario.sensors, self.dt, scenario.control_period_s, scenario.path)
-        heading_outages_block_lockstep(sensors, options.mode, scenario.path)
-        self.sensors = SensorSuite(sensors)
+        self.sensors = SensorSuite(sensor_config(scenario.sensors, self.dt, scenario.control_period_s, scenario.path,
+                                                 mode=options.mode))
         self.sim = Simulator(self.ship, env=environment_of(scenario), dt=self.dt, state=initial_state_of(scenario, self.ship))
         self.clock = make_clock(options.mode, options.speed if options.mode == "accelerated" else None)
         self.spin_polls = spin_polls_for(options.spin_polls, self.clock.lockstep)

@@ -80,8 +80,12 @@ def _whole_steps(value: float, dt: float, source, key: str, what: str) -> int:
     return int(k)
 
 
-def sensor_config(table: dict | None, dt: float, control_period_s: float, source="scenario") -> SensorsConfig:
-    """Validate a `[sensors]` table (None or {} gives every sensor at the control rate, exact)."""
+def sensor_config(table: dict | None, dt: float, control_period_s: float, source="scenario",
+                  mode: str | None = None) -> SensorsConfig:
+    """Validate a `[sensors]` table (None or {} gives every sensor at the control rate, exact); with
+    the clock `mode` of the run, also what only that mode forbids: a heading outage in lockstep would
+    stop the run, since the heading reading is the lockstep tick marker the autopilot answers
+    (realtime and accelerated are fine: there the autopilot's heading time-out takes over)."""
     table = dict(table or {})
     seed = table.pop("seed", 1)
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
@@ -119,6 +123,10 @@ def sensor_config(table: dict | None, dt: float, control_period_s: float, source
                               f"tick is slaved to the heading sensor (and it is the lockstep tick marker)")
         latency = _whole_steps(values.get("latency_s", 0.0), dt, source, f"sensors.{name}.latency_s", "latency")
         specs[name] = SensorSpec(name, every, latency, {k: values.get(k, 0.0) for k in noise_keys}, outages)
+    if mode == "lockstep" and specs["heading"].outages:
+        raise ConfigError(source, "sensors.heading.outages",
+                          "a heading outage stops a lockstep run (the heading is its tick marker); "
+                          "use --mode realtime or accelerated, or an outage of another sensor")
     return SensorsConfig(seed=seed, dt=dt, sensors=specs)
 
 
@@ -135,16 +143,6 @@ def _outages(value, source, key: str) -> tuple:
                               f"expected [start_s, end_s] with 0 <= start_s < end_s (simulated seconds), got {window!r}")
         windows.append((float(window[0]), float(window[1])))
     return tuple(sorted(windows))
-
-
-def heading_outages_block_lockstep(config: "SensorsConfig", mode: str, source="scenario") -> None:
-    """A heading outage in lockstep would stop the run: the heading reading is the lockstep tick
-    marker the autopilot answers. Raise the error that says so (realtime and accelerated are fine:
-    there the autopilot's heading time-out takes over)."""
-    if mode == "lockstep" and config.sensors["heading"].outages:
-        raise ConfigError(source, "sensors.heading.outages",
-                          "a heading outage stops a lockstep run (the heading is its tick marker); "
-                          "use --mode realtime or accelerated, or an outage of another sensor")
 
 
 @dataclass(frozen=True)

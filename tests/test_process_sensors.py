@@ -86,10 +86,9 @@ def test_bad_outages_are_named(outages, field, needle):
 
 def test_a_heading_outage_is_refused_in_lockstep_only():
     from hil.errors import ConfigError
-    from plant_emulator.sensors import heading_outages_block_lockstep
 
-    config = sensor_config({"heading": {"outages": [[5.0, 6.0]]}}, 0.1, 0.1, "s.toml")
+    heading_out = {"heading": {"outages": [[5.0, 6.0]]}}
     with pytest.raises(ConfigError, match=r"s.toml: sensors.heading.outages: a heading outage stops a lockstep run"):
-        heading_outages_block_lockstep(config, "lockstep", "s.toml")
-    heading_outages_block_lockstep(config, "realtime", "s.toml")      # there the heading time-out acts
-    heading_outages_block_lockstep(sensor_config({"gnss": {"outages": [[5.0, 6.0]]}}, 0.1, 0.1), "lockstep")
+        sensor_config(heading_out, 0.1, 0.1, "s.toml", mode="lockstep")
+    sensor_config(heading_out, 0.1, 0.1, "s.toml", mode="realtime")      # there the heading time-out acts
+    sensor_config({"gnss": {"outages": [[5.0, 6.0]]}}, 0.1, 0.1, mode="lockstep")
