@@ -34,6 +34,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, default=10.0, help="speed-up factor of --mode accelerated (default 10)")
     p.add_argument("--mavlink", default="udpout:127.0.0.1:14560", help="MAVLink endpoint of the plant / HIL link")
     p.add_argument("--gcs", default=None, help="optional ground-station endpoint, e.g. udpout:127.0.0.1:14550")
+    p.add_argument("--nmea0183", default=None, metavar="URL",
+                   help="a chart plotter's NMEA 0183 (RMB, APB, RMC, XTE; its leg steers NAV mode): "
+                        "udpin:HOST:PORT listens for its UDP output (port 10110 by default), tcp:HOST:PORT "
+                        "connects to its TCP server; HDT, ROT and RSA go back")
+    p.add_argument("--nmea0183-reply", default=None, metavar="HOST:PORT",
+                   help="udpin: where HDT, ROT and RSA go (the plotter's NMEA input); default the address "
+                        "its sentences come from")
     p.add_argument("--bus", default="udp_multicast", help="CAN bus spec: socketcan:can0, udp_multicast[:PORT], virtual:NAME")
     p.add_argument("--can-profile", default="default", help="CAN profile name or TOML path (default: default)")
     p.add_argument("--source", choices=["nmea2000", "mavlink"], default="nmea2000",
@@ -91,7 +98,13 @@ def main(argv=None) -> int:
         config = dataclasses.replace(load_autopilot_config(args.config),
                                      **ms_option("heading_timeout_s", args.heading_timeout_ms, zero=None),
                                      **ms_option("position_timeout_s", args.position_timeout_ms, zero=None))
-        options = ServiceOptions(mode=args.mode, speed=args.speed, mavlink_url=args.mavlink, bus=args.bus,
+        from autopilot.plotter_link import parse_reply_address
+
+        reply = parse_reply_address(args.nmea0183_reply) if args.nmea0183_reply else None
+        if reply is not None and not (args.nmea0183 or "").startswith("udpin:"):
+            raise UserError("--nmea0183-reply goes with --nmea0183 udpin:HOST:PORT (over tcp the replies go back "
+                            "on the connection)")
+        options = ServiceOptions(nmea0183_url=args.nmea0183, nmea0183_reply=reply,mode=args.mode, speed=args.speed, mavlink_url=args.mavlink, bus=args.bus,
                                  can_profile=args.can_profile, source=args.source, address=args.address,
                                  engine_address=args.engine_address, can_rates=dict(args.can_rate),
                                  gcs_url=args.gcs, params_path=args.params, log_path=args.log, stats_path=args.stats,

@@ -15,6 +15,12 @@ Fall-backs:
   goes on; alert `position_lost` (a warning). A fresh fix clears it. Past the core's
   `position_fallback_s` the mode machine drops TRACK/NAV to HEADING (`autopilot.modes`).
 
+- plotter lost: a chart plotter has given a leg (`autopilot.plotter`), and its last leg message is
+  older than `plotter_timeout_s` (default 5 s; OpenCPN sends its route sentences about once a
+  second): alert `plotter_lost` (a warning). The pilot goes on steering the last leg meanwhile; past
+  the core's `plotter_fallback_s` NAV drops to HEADING (`autopilot.modes`). A fresh leg message
+  clears it; the pilot stays in HEADING until the operator engages NAV again.
+
 - heading monitor: with a second heading source configured (a magnetic compass corrected to true,
   or a second gyro), the two headings differ by more than `heading_monitor_deg` (default 5 deg) for
   at least `heading_monitor_delay_s` (default 5 s), both fresh: alert `heading_monitor` (a warning,
@@ -64,9 +70,10 @@ class AlertSpec:
 HEADING_LOST = AlertSpec("heading_lost", ALARM, "Heading lost: rudder midships", "Heading back: engage to steer")
 POSITION_LOST = AlertSpec("position_lost", WARNING, "Position lost: dead reckoning", "Position back")
 HEADING_MONITOR = AlertSpec("heading_monitor", WARNING, "Heading monitor: sources disagree", "Heading sources agree")
+PLOTTER_LOST = AlertSpec("plotter_lost", WARNING, "Plotter lost: no leg from the plotter", "Plotter back: engage NAV to follow")
 # raised by the navigation filter (autopilot.navigation.NavigationFilter), not by the Supervisor
 GNSS_REJECTED = AlertSpec("gnss_rejected", WARNING, "GNSS jumps rejected: filtered position", "GNSS fixes accepted again")
-ALERTS = {spec.id: spec for spec in (HEADING_LOST, POSITION_LOST, HEADING_MONITOR)}
+ALERTS = {spec.id: spec for spec in (HEADING_LOST, POSITION_LOST, HEADING_MONITOR, PLOTTER_LOST)}
 
 
 @dataclass(frozen=True)
@@ -92,6 +99,7 @@ class Supervision:
 
     heading_lost: bool = False   # rudder midships, RPM held
     position_lost: bool = False  # dead reckoning from the last fix
+    plotter_lost: bool = False   # the plotter's leg is stale
     events: tuple = ()           # AlertEvent, in the order they happened
 
 
@@ -113,9 +121,11 @@ class Supervisor:
     """The fall-back machine (module doc). Its only memory is which alerts are active."""
 
     def __init__(self, heading_timeout_s: float | None = 2.0, position_timeout_s: float | None = 5.0, *,
-                 heading_monitor_deg: float | None = 5.0, heading_monitor_delay_s: float = 5.0):
+                 heading_monitor_deg: float | None = 5.0, heading_monitor_delay_s: float = 5.0,
+                 plotter_timeout_s: float | None = 5.0):
         self.heading_timeout_s = validate_timeout("heading_timeout_s", heading_timeout_s)
         self.position_timeout_s = validate_timeout("position_timeout_s", position_timeout_s)
+        self.plotter_timeout_s = validate_timeout("plotter_timeout_s", plotter_timeout_s)
         self.heading_monitor_rad = (None if heading_monitor_deg is None
                                     else math.radians(validate_timeout("heading_monitor_deg", heading_monitor_deg)))
         if not (math.isfinite(heading_monitor_delay_s) and heading_monitor_delay_s >= 0):
@@ -133,10 +143,11 @@ class Supervisor:
 
     def update(self, t: float, heading_t: float | None = None, fix_t: float | None = None, *,
                heading: float | None = None, heading_secondary: float | None = None,
-               heading_secondary_t: float | None = None) -> Supervision:
+               heading_secondary_t: float | None = None, leg_t: float | None = None) -> Supervision:
         """The decision at time `t` for a heading measured at `heading_t` and a fix from `fix_t`
         (None: measured at `t`); with `heading` and a second source's `heading_secondary` (measured
-        at `heading_secondary_t`), the heading monitor too."""
+        at `heading_secondary_t`), the heading monitor too; with `leg_t` (the last leg message of a
+        chart plotter; None: no plotter has given one), the plotter watch."""
         events: list = []
         self._monitor(t, heading_t, heading, heading_secondary, heading_secondary_t, events)
         heading_age = t - (t if heading_t is None else heading_t)
@@ -152,8 +163,16 @@ class Supervisor:
                          "with the last speed and course over ground", events)
         else:
             self._change(POSITION_LOST, False, t, "position back: steering on the fixes again", events)
+        if leg_t is not None:
+            leg_age = t - leg_t
+            if timed_out(leg_age, self.plotter_timeout_s):
+                self._change(PLOTTER_LOST, True, t,
+                             f"no leg from the chart plotter for {leg_age:.1f} s: steering the last leg, "
+                             "then heading hold", events)
+            else:
+                self._change(PLOTTER_LOST, False, t, "chart plotter back: engage NAV to follow its leg", events)
         return Supervision(heading_lost=self.active[HEADING_LOST.id], position_lost=self.active[POSITION_LOST.id],
-                           events=tuple(events))
+                           plotter_lost=self.active[PLOTTER_LOST.id], events=tuple(events))
 
     def _monitor(self, t, heading_t, heading, second, second_t, events: list) -> None:
         """The heading monitor (module doc): both readings fresh (within the heading timeout) and

@@ -18,9 +18,11 @@ gain-table parsing the bench shares when it builds an `AutopilotConfig` from a s
     [alarms]     heading_timeout_s (default 2), position_timeout_s (default 5): the fall-backs'
                  timeouts (`autopilot.alarms`), position_fallback_s (default 30: TRACK/NAV -> HEADING,
                  `autopilot.modes`), 0 = never; the process's flags override the first two;
-                 heading_monitor_deg (default 5, 0 = off), heading_monitor_delay_s (default 5)
+                 heading_monitor_deg (default 5, 0 = off), heading_monitor_delay_s (default 5);
+                 plotter_timeout_s (default 5: alert plotter_lost), plotter_fallback_s (default 10:
+                 NAV -> HEADING), for a chart plotter's leg (`autopilot.plotter`)
     [sources]    the accepted source of each quantity (`autopilot.sources`): heading, rate, position,
-                 rudder, engine, heading_secondary; an address (0x10) or "name:0x..." (ISO NAME);
+                 rudder, engine, heading_secondary, plotter (129284/129285/129283); an address (0x10) or "name:0x..." (ISO NAME);
                  a quantity left out is taken from any source
     [modes]      start_mode = "track" (default) | "standby" | "heading" | "nav"
     [[operator]] the operator timeline (t_s, action, ...), as in a scenario (`hil.wire.scenario.parse_operator`)
@@ -167,7 +169,8 @@ def load_autopilot_config(path) -> AutopilotConfig:
     al = root.table("alarms", {})
     timeouts = {name: al.number(name, default, min_value=0.0) or None
                 for name, default in (("heading_timeout_s", 2.0), ("position_timeout_s", 5.0),
-                                      ("position_fallback_s", 30.0))}
+                                      ("position_fallback_s", 30.0), ("plotter_timeout_s", 5.0),
+                                      ("plotter_fallback_s", 10.0))}
     timeouts["heading_monitor_deg"] = al.number("heading_monitor_deg", 5.0, min_value=0.0, max_value=180.0) or None
     timeouts["heading_monitor_delay_s"] = al.number("heading_monitor_delay_s", 5.0, min_value=0.0)
     al.finish()
@@ -246,7 +249,9 @@ def autopilot_config_to_toml(config: AutopilotConfig) -> str:
               f"position_timeout_s = {_toml_value(float(config.position_timeout_s or 0.0))}",
               f"heading_monitor_deg = {_toml_value(float(config.heading_monitor_deg or 0.0))}",
               f"heading_monitor_delay_s = {_toml_value(float(config.heading_monitor_delay_s))}",
-              f"position_fallback_s = {_toml_value(float(config.position_fallback_s or 0.0))}", "",
+              f"position_fallback_s = {_toml_value(float(config.position_fallback_s or 0.0))}",
+              f"plotter_timeout_s = {_toml_value(float(config.plotter_timeout_s or 0.0))}",
+              f"plotter_fallback_s = {_toml_value(float(config.plotter_fallback_s or 0.0))}", "",
               "[modes]", f"start_mode = {_toml_value(config.start_mode)}", ""]
     sources = source_policy_to_toml(config.sources)
     lines += navigation_to_toml(config.navigation) + [""]

@@ -21,8 +21,11 @@ Each tick first asks `autopilot.alarms.Supervisor` about the measurements' age (
 `fix_t`): with the heading lost the machine falls back to STANDBY and that tick orders rudder midships
 with the last RPM order held (`orders` True once, then nothing: the helm holds the rudder); with the
 position lost the navigation dead-reckons (it always carries the last fix forward), and once the fix
-is `position_fallback_s` old TRACK and NAV fall back to HEADING on the present heading. Neither
-returns by itself. The alert events of the tick are in `Setpoints.alerts`.
+is `position_fallback_s` old TRACK and NAV fall back to HEADING on the present heading. A chart
+plotter's leg (`set_leg`, from `autopilot.plotter`) is stamped with the time it was last given: older
+than `plotter_timeout_s` the supervisor alerts ``plotter_lost`` and NAV is refused, older than
+`plotter_fallback_s` NAV falls back to HEADING. None returns by itself. The alert events of the tick
+are in `Setpoints.alerts`.
 """
 
 from __future__ import annotations
@@ -73,12 +76,15 @@ class AutopilotConfig:
     sources: SourcePolicy = field(default_factory=SourcePolicy)  # whom the process believes (autopilot.sources)
     navigation: NavigationConfig = field(default_factory=NavigationConfig)
     position_fallback_s: float | None = 30.0  # fix older than this: TRACK/NAV -> HEADING (None: never)
+    plotter_timeout_s: float | None = 5.0  # plotter's leg older than this: alert, NAV refused (None: never)
+    plotter_fallback_s: float | None = 10.0  # ... older than this: NAV -> HEADING (None: never)
     start_mode: str = TRACK  # autopilot.modes.MODES
     operator: tuple = ()  # hil.wire.scenario.OperatorAction, by time: the operator timeline
 
     def __post_init__(self):
         object.__setattr__(self, "waypoints_ne_m", validate_route(self.waypoints_ne_m))
-        for name in ("heading_timeout_s", "position_timeout_s", "position_fallback_s"):
+        for name in ("heading_timeout_s", "position_timeout_s", "position_fallback_s", "plotter_timeout_s",
+                     "plotter_fallback_s"):
             object.__setattr__(self, name, validate_timeout(name, getattr(self, name)))
         if self.start_mode not in MODES:
             raise ValueError(f"start_mode must be one of {MODES}, got {self.start_mode!r}")
@@ -114,6 +120,7 @@ class Setpoints:
     time_to_wheel_over_s: float = math.inf
     heading_lost: bool = False  # fall-back in force: rudder midships, RPM held
     position_lost: bool = False  # fall-back in force: dead reckoning
+    plotter_lost: bool = False  # the chart plotter's leg is stale (alert plotter_lost)
     alerts: tuple = ()  # autopilot.alarms.AlertEvent raised or cleared at this tick
     mode: str = TRACK  # autopilot.modes: the mode in force after this tick
     orders: bool = True  # False: no rudder or RPM order (STANDBY: the helm steers)
@@ -143,7 +150,9 @@ class Autopilot:
         self.speed = SpeedController(config.speed, config.rpm_max)
         self.supervisor = Supervisor(config.heading_timeout_s, config.position_timeout_s,
                                      heading_monitor_deg=config.heading_monitor_deg,
-                                     heading_monitor_delay_s=config.heading_monitor_delay_s)
+                                     heading_monitor_delay_s=config.heading_monitor_delay_s,
+                                     plotter_timeout_s=config.plotter_timeout_s)
+        self.leg_t: float | None = None  # when the plotter last gave (or repeated) the leg
         self.modes = ModeMachine(config.start_mode)
         self._timeline = list(config.operator)
         self._t_last = None
@@ -166,8 +175,9 @@ class Autopilot:
         nav = self.nav
         position = (nav is not None and not timed_out(self._fix_age, self.config.position_timeout_s))
         heading = None if nav is None or self._heading_lost else nav.heading_rad
-        return Facts(has_route=self.route is not None, has_position=position, has_leg=self.leg is not None,
-                     heading_rad=heading)
+        leg = self.leg is not None and not (self.leg_t is not None and self._t_last is not None and timed_out(
+            self._t_last - self.leg_t, self.config.plotter_timeout_s))
+        return Facts(has_route=self.route is not None, has_position=position, has_leg=leg, heading_rad=heading)
 
     def _entered(self, event: ModeEvent) -> ModeEvent:
         """A controller starts afresh in the mode it is entered into (nothing carried from before)."""
@@ -234,16 +244,23 @@ class Autopilot:
         return self._note(t, True, "Route cleared", "route cleared")
 
     def set_leg(self, origin_ne_m, destination_ne_m, t: float | None = None) -> ModeEvent:
-        """The leg NAV steers (a chart plotter's origin and destination waypoints, NED metres)."""
+        """The leg NAV steers (a chart plotter's origin and destination waypoints, NED metres), stamped
+        `t`. A plotter repeats its leg about once a second: the same leg again only refreshes the
+        stamp, and its event is not recorded (no STATUSTEXT a second)."""
         try:
             leg = validate_route((origin_ne_m, destination_ne_m))
         except (ValueError, TypeError) as exc:
             return self._note(t, False, "Leg refused", f"leg refused ({exc})")
-        if leg != self.leg:
-            self.leg, self.leg_guidance = leg, LosGuidance(leg, self.config.guidance_config())
-            if self.mode == NAV:
-                self.controller.reset()
-        return self._note(t, True, "Leg set", f"leg {leg[0]} -> {leg[1]} m")
+        self.leg_t = self._now(t)
+        if leg == self.leg:
+            m = self.modes
+            return ModeEvent(t=self.leg_t, previous=m.mode, mode=m.mode, cause=OPERATOR, accepted=True,
+                             text="Leg refreshed", detail="leg refreshed")
+        self.leg, self.leg_guidance = leg, LosGuidance(leg, self.config.guidance_config())
+        if self.mode == NAV:
+            self.controller.reset()
+        return self._note(t, True, "Leg set", f"leg ({leg[0][0]:.0f}, {leg[0][1]:.0f}) -> "
+                                              f"({leg[1][0]:.0f}, {leg[1][1]:.0f}) m north, east")
 
     def set_speed(self, speed_mps: float, t: float | None = None) -> ModeEvent:
         """A new speed over ground to hold (MAV_CMD_DO_CHANGE_SPEED). A fixed-RPM order becomes a speed
@@ -293,6 +310,7 @@ class Autopilot:
                 guidance.config = config.guidance_config()
         self.supervisor.heading_timeout_s = config.heading_timeout_s
         self.supervisor.position_timeout_s = config.position_timeout_s
+        self.supervisor.plotter_timeout_s = config.plotter_timeout_s
 
     def apply(self, action, t: float | None = None) -> ModeEvent:
         """One operator action (`hil.wire.scenario.OperatorAction`)."""
@@ -318,7 +336,7 @@ class Autopilot:
         nav = self.navigation.update(meas)
         sup = self.supervisor.update(nav.t, meas.heading_t, meas.fix_t, heading=meas.heading_rad,
                                      heading_secondary=meas.heading_secondary_rad,
-                                     heading_secondary_t=meas.heading_secondary_t)
+                                     heading_secondary_t=meas.heading_secondary_t, leg_t=self.leg_t)
         self.nav, self._heading_lost = nav, sup.heading_lost
         self._fix_age = nav.t - (nav.t if meas.fix_t is None else meas.fix_t)
         if self._t_last is None or not nav.t > self._t_last:
@@ -330,8 +348,9 @@ class Autopilot:
             self.apply(self._timeline.pop(0), nav.t)
         was = self.modes.mode
         fallback = timed_out(self._fix_age, self.config.position_fallback_s)
+        leg_fallback = self.leg_t is not None and timed_out(nav.t - self.leg_t, self.config.plotter_fallback_s)
         for event in self.modes.supervise(nav.t, sup.heading_lost, fallback,
-                                          None if sup.heading_lost else nav.heading_rad):
+                                          None if sup.heading_lost else nav.heading_rad, leg_fallback):
             self._entered(event)
         mode = self.modes.mode
         g = self.guidance.update(nav.north_m, nav.east_m, nav.sog_mps) if self.guidance is not None else None
@@ -369,6 +388,7 @@ class Autopilot:
                          course_change_warning=g.course_change_warning if g is not None else False,
                          time_to_wheel_over_s=g.time_to_wheel_over_s if g is not None else math.inf,
                          heading_lost=sup.heading_lost, position_lost=sup.position_lost,
+                         plotter_lost=sup.plotter_lost,
                          alerts=sup.events + tuple(self.navigation.take_alerts()),
                          mode=mode, orders=orders, mode_events=self.modes.take_events(),
                          set_heading_rad=self.modes.set_heading_rad if mode == HEADING else None,

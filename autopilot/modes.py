@@ -24,6 +24,8 @@ Fall-backs (`supervise`, once per tick):
 
 - heading lost: any engaged mode -> STANDBY, rudder midships (the core orders it on that tick).
 - position lost beyond the position fall-back time: TRACK or NAV -> HEADING on the present heading.
+- the chart plotter silent beyond the plotter fall-back time (its leg stale): NAV -> HEADING on the
+  present heading.
 
 Neither ever returns by itself: when the heading or the position is back, the operator re-engages
 (no silent return to TRACK).
@@ -41,12 +43,13 @@ STANDBY, HEADING, TRACK, NAV = "standby", "heading", "track", "nav"
 MODES = (STANDBY, HEADING, TRACK, NAV)
 ENGAGED_MODES = (HEADING, TRACK, NAV)
 OPERATOR, HEADING_LOST_CAUSE, POSITION_LOST_CAUSE = "operator", "heading_lost", "position_lost"
+PLOTTER_LOST_CAUSE = "plotter_lost"
 
 
 @dataclass(frozen=True)
 class ModeEvent:
     """One answer of the machine at time `t`: a transition `previous` -> `mode` (the same when refused
-    or when nothing changed), its cause (operator, heading_lost, position_lost), whether the request
+    or when nothing changed), its cause (operator, heading_lost, position_lost, plotter_lost), whether the request
     was accepted, the short text (STATUSTEXT) and the operator's line."""
 
     t: float
@@ -163,7 +166,7 @@ class ModeMachine:
         return self._event(t, HEADING, OPERATOR, True, f"Heading set {deg:05.1f}", f"set heading {deg:.1f} deg")
 
     def supervise(self, t: float, heading_lost: bool, position_fallback: bool,
-                  heading_rad: float | None) -> tuple:
+                  heading_rad: float | None, leg_fallback: bool = False) -> tuple:
         """The fall-backs of one tick (module doc): the events they made (empty when none)."""
         before = len(self.events)
         if heading_lost and self.engaged:
@@ -174,4 +177,9 @@ class ModeMachine:
             self._enter_heading(t, heading_rad, POSITION_LOST_CAUSE, f"Position lost: HEADING {deg:05.1f}",
                                 f"{self.mode} -> heading: position lost, holding {deg:.1f} deg; "
                                 "re-engage track when it is back")
+        elif leg_fallback and self.mode == NAV and heading_rad is not None:
+            deg = math.degrees(heading_rad) % 360.0
+            self._enter_heading(t, heading_rad, PLOTTER_LOST_CAUSE, f"Plotter lost: HEADING {deg:05.1f}",
+                                f"nav -> heading: no leg from the chart plotter, holding {deg:.1f} deg; "
+                                "engage nav again when it is back")
         return tuple(self.events[before:])

@@ -66,6 +66,8 @@ PARAMS: dict[str, ParamSpec] = {p.name: p for p in [
     ParamSpec("HDG_TIMEOUT", "heading_timeout_s", "s", 0.0, 60.0, "heading lost after this (0: never)"),
     ParamSpec("POS_TIMEOUT", "position_timeout_s", "s", 0.0, 600.0, "position lost after this (0: never)"),
     ParamSpec("POS_FALLBACK", "position_fallback_s", "s", 0.0, 3600.0, "TRACK/NAV -> HEADING after this (0: never)"),
+    ParamSpec("PLT_TIMEOUT", "plotter_timeout_s", "s", 0.0, 600.0, "plotter's leg lost after this (0: never)"),
+    ParamSpec("PLT_FALLBACK", "plotter_fallback_s", "s", 0.0, 3600.0, "NAV -> HEADING after this (0: never)"),
 ]}
 NAMES = tuple(PARAMS)
 

@@ -53,6 +53,13 @@ Start-up: until the first heading comes in, a HEARTBEAT every 0.25 s of wall tim
 simulated second, as above), so a plant-emulator or ground station started after the autopilot finds
 it at once: the programs may be started in either order.
 
+Chart plotter (``--nmea0183 URL``, and NMEA 2000 on the bus): the plotter's leg (`autopilot.plotter`)
+is read at the start of every tick, NMEA 0183 lines from the socket (`autopilot.plotter_link`) and
+the 129284/129285/129283 values that came on the bus since the last tick (from the ``[sources]
+plotter`` address only, when one is configured), and handed to the core (`Autopilot.set_leg`,
+stamped with the tick's time), which NAV mode steers. Once per simulated second HDT, ROT and RSA go
+back to an NMEA 0183 plotter. The counters (bad checksums among them) are in the stats JSON.
+
 SIGINT/SIGTERM: a final order (rudder midships, RPM held at the last order) on CAN and MAVLink, logs
 flushed, exit 0. Stdout: ``READY`` once the bus and link are open.
 """
@@ -84,7 +91,8 @@ from hil.wire.process import PhaseTimer, StopRequested, spin_polls_for
 
 from autopilot.alarms import ALARM, CAUTION, WARNING
 from autopilot.core import Autopilot, AutopilotConfig, Setpoints
-from autopilot.modes import HEADING_LOST_CAUSE, POSITION_LOST_CAUSE
+from autopilot.modes import HEADING_LOST_CAUSE, PLOTTER_LOST_CAUSE, POSITION_LOST_CAUSE
+from autopilot.plotter import PlotterInput, reply_sentences
 from autopilot.mission import NAV_WAYPOINT, MissionItem, MissionServer, item_seq_of, speed_before, waypoints_of
 from autopilot.vehicle import Streams, custom_mode_of, handle_command, set_mode_from
 from autopilot.navigation import Measurements
@@ -116,11 +124,16 @@ class ServiceOptions:
     rt_spin_s: float = 0.002      # realtime: poll without sleeping this long either side of the next heading
     rehearse_s: float | None = 0.002  # realtime: rehearse the tick this long before the next heading; None = never
     output_phase_s: float | None = 0.0008  # realtime: orders leave this long after the heading came in; None = when ready
+    nmea0183_url: str | None = None  # --nmea0183 URL: a chart plotter's NMEA 0183 (autopilot.plotter_link)
+    nmea0183_reply: tuple | None = None  # --nmea0183-reply HOST:PORT: where HDT/ROT/RSA go (udpin)
     params_path: str | None = None  # --params FILE: parameters loaded at start, saved on every accepted set
     tick_time: str = "wall"       # realtime, nmea2000: "wall" (own clock) or "heading-count" (n-th heading at n periods)
     bench_run: bool = False  # started by `hil run`: a SIGTERM is the bench ending a finished run
 
 
+# a chart plotter's NMEA 2000 messages (the default profile's DBC names) and the values that make one
+PLOTTER_MESSAGES = {"NavigationData": ("nav_destination_lat", "nav_destination_lon", "nav_destination_wp"),
+                    "RouteWpInformation": ("route_wp0_id", "route_wp1_id"), "CrossTrackError": ("xte",)}
 # what a ground station sends that the autopilot answers (commands, modes, the mission protocol)
 GROUND_MESSAGES = frozenset(("COMMAND_LONG", "COMMAND_INT", "SET_MODE", "MISSION_COUNT", "MISSION_ITEM_INT",
                              "MISSION_ITEM", "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST",
@@ -182,6 +195,11 @@ class AutopilotService:
                                       for n, e in config.waypoints_ne_m], accept=self._route_refusal)
         self.streams = Streams()
         self.params_set: dict = {}  # parameters set (file and PARAM_SET): what --params FILE keeps
+        # a chart plotter's leg (autopilot.plotter): NMEA 0183 on `plotter_link`, NMEA 2000 on the bus
+        self.plotter = PlotterInput(self.stats)
+        self.plotter_link = None
+        self._plotter_leg = None  # a leg from the bus, handed to the core at the next tick
+        self._plotter_reply_t = 0.0
 
     # ------------------------------------------------------------------ setup
     def load_params(self) -> None:
@@ -212,6 +230,10 @@ class AutopilotService:
         self.node, self.profile, self.bus, self.mav = node, node.profile, node.bus, node.link
         if self.opt.gcs_url:
             self.gcs = open_mavlink(self.opt.gcs_url, MAV_SYSTEM, AUTOPILOT_COMPONENT)
+        if self.opt.nmea0183_url:
+            from autopilot.plotter_link import PlotterLink
+
+            self.plotter_link = PlotterLink(self.opt.nmea0183_url, self.opt.nmea0183_reply, stats=self.stats)
         if self.opt.log_path:
             path = pathlib.Path(self.opt.log_path)
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -226,7 +248,8 @@ class AutopilotService:
 
     def close(self) -> None:
         self.node.close(*((self._log_file.close,) if self._log_file is not None else ()),
-                        *((self.gcs.close,) if self.gcs is not None else ()))
+                        *((self.gcs.close,) if self.gcs is not None else ()),
+                        *((self.plotter_link.close,) if self.plotter_link is not None else ()))
 
     # ------------------------------------------------------------------ out
     def send_heartbeat(self, links=None) -> None:
@@ -521,6 +544,27 @@ class AutopilotService:
         if self.autopilot.modes.events:
             self.report_modes(self.autopilot.modes.take_events())
 
+    def poll_plotter(self, t: float) -> None:
+        """The plotter's leg at the start of the tick at `t`: the NMEA 0183 lines received since the
+        last tick (`autopilot.plotter`) and a leg that came on the bus, to the core, stamped `t`."""
+        leg, self._plotter_leg = self._plotter_leg, None
+        if self.plotter_link is not None:
+            ship = (self.lat, self.lon)
+            for line in self.plotter_link.read():
+                leg = self.plotter.feed_line(line, t, ship) or leg
+        if leg is not None:
+            origin = self.config.origin
+            self.autopilot.set_leg(to_local(*leg.origin, origin), to_local(*leg.destination, origin), t)
+
+    def reply_plotter(self, t: float) -> None:
+        """Once per simulated second, HDT, ROT and RSA to an NMEA 0183 plotter (it shows the ship)."""
+        if self.plotter_link is None or t < self._plotter_reply_t:
+            return
+        self._plotter_reply_t = t + 1.0
+        nav = self.autopilot.nav
+        self.plotter_link.send(reply_sentences(nav.heading_rad if nav else self.heading,
+                                               nav.yaw_rate_radps if nav else self.yaw_rate, self.rudder))
+
     def poll_ground(self) -> None:
         """What the ground station sent since the last look, and the mission protocol's time-outs."""
         self._mission_outcome(self.mission.poll(time.monotonic()), self.gcs or self.mav)
@@ -568,7 +612,7 @@ class AutopilotService:
                 severity = mav.mavlink2.MAV_SEVERITY_WARNING
             elif event.cause == HEADING_LOST_CAUSE:
                 severity = mav.mavlink2.MAV_SEVERITY_CRITICAL
-            elif event.cause == POSITION_LOST_CAUSE:
+            elif event.cause in (POSITION_LOST_CAUSE, PLOTTER_LOST_CAUSE):
                 severity = mav.mavlink2.MAV_SEVERITY_WARNING
             else:
                 severity = mav.mavlink2.MAV_SEVERITY_INFO
@@ -612,6 +656,10 @@ class AutopilotService:
         if decoded is None:
             return
         v = self._screen(frame, decoded)
+        if decoded.message in PLOTTER_MESSAGES and any(v.get(k) is not None for k in PLOTTER_MESSAGES[decoded.message]):
+            leg = self.plotter.feed_n2k(decoded.message, v, self.last_tick_t or 0.0, (self.lat, self.lon))
+            self._plotter_leg = leg or self._plotter_leg
+            return
         nmea = self.opt.source == "nmea2000"
         if v.get("rudder_position") is not None:
             self.rudder = v["rudder_position"]
@@ -702,6 +750,7 @@ class AutopilotService:
         if self.last_tick_t is not None and not self.clock.lockstep and t - self.last_tick_t < 0.5 * self.period:
             self.stats["ticks_skipped_early"] += 1
             return
+        self.poll_plotter(t)
         if self.lat is None or self.heading is None:
             self.stats["ticks_without_data"] += 1
             self.ticks += 1
@@ -722,6 +771,7 @@ class AutopilotService:
             self.send_heartbeat()  # the new mode at once, not at the next second
         self.send_setpoints(sp, t_usec)
         self.send_ground(sp, t)
+        self.reply_plotter(t)
         self.poll_ground()  # after the orders: a command takes effect at the next tick
         if not self.clock.lockstep:
             self.tick_s.append(time.perf_counter() - w0)
@@ -841,6 +891,11 @@ class AutopilotService:
             self._log_file.flush()
         if self.opt.stats_path:
             stats = {"ticks": self.ticks, **dict(self.stats), "can_stats": dict(self.profile.stats)}
+            leg = self.plotter.leg
+            if leg is not None:
+                stats["plotter_leg"] = {"origin_id": leg.origin_id, "destination_id": leg.destination_id,
+                                        "origin": list(leg.origin), "destination": list(leg.destination),
+                                        "origin_from": leg.origin_from, "xte_m": self.plotter.xte_m}
             if self.costs.enabled:
                 stats["cost_ns"] = dict(self.costs.ns)
             if self.tick_s:

@@ -1,5 +1,6 @@
 """Which sensor the autopilot believes, per quantity: the accepted source of heading, rate of turn,
-position (with COG/SOG), rudder angle and shaft speed, each by NMEA 2000 source address (a bench) or
+position (with COG/SOG), rudder angle, shaft speed and a chart plotter's leg (129284, 129285 and its
+129283 cross-track error), each by NMEA 2000 source address (a bench) or
 by ISO NAME (a ship, where addresses move when devices claim anew), and the reference checks a track
 pilot makes on receive: heading and course over ground must be true, not magnetic.
 
@@ -18,10 +19,14 @@ from typing import Mapping
 
 from hil.wire.errors import ConfigError
 
-QUANTITIES = ("heading", "rate", "position", "rudder", "engine", "heading_secondary")
+QUANTITIES = ("heading", "rate", "position", "rudder", "engine", "heading_secondary", "plotter")
 # the profile's semantic signals (hil.wire.codecs.can) and the quantity whose source they need
 QUANTITY_OF = {"heading": "heading", "yaw_rate": "rate", "lat": "position", "lon": "position", "cog": "position",
-               "sog": "position", "rudder_position": "rudder", "rpm": "engine"}
+               "sog": "position", "rudder_position": "rudder", "rpm": "engine", "xte": "plotter",
+               **{name: "plotter" for name in ("nav_origin_wp", "nav_destination_wp", "nav_destination_lat",
+                                               "nav_destination_lon", "nav_bearing_origin_to_destination",
+                                               "route_wp0_id", "route_wp0_lat", "route_wp0_lon",
+                                               "route_wp1_id", "route_wp1_lat", "route_wp1_lon")}}
 # the DBC fields that say which north a frame refers to (the shipped DBC: 0 true, 1 magnetic)
 REFERENCE_FIELDS = {"heading": "Reference", "cog": "CogReference"}
 TRUE_REFERENCE = 0
@@ -117,7 +122,7 @@ def _source_spec(path, key: str, value) -> SourceSpec:
 
 def source_policy_from_table(table: Mapping | None, path="<config>") -> SourcePolicy:
     """A `SourcePolicy` from a ``[sources]`` table: ``heading``, ``rate`` (default: the heading's),
-    ``position``, ``rudder``, ``engine``, ``heading_secondary``, each an address or ``"name:0x..."``."""
+    ``position``, ``rudder``, ``engine``, ``heading_secondary``, ``plotter``, each an address or ``"name:0x..."``."""
     if not table:
         return SourcePolicy()
     if not isinstance(table, Mapping):

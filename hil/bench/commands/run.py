@@ -43,6 +43,10 @@ def add_parser(sub) -> None:
     p.add_argument("--gcs", default=None, metavar="URL",
                    help="a ground station's MAVLink link for the autopilot of a two-process run (e.g. "
                         "udpout:127.0.0.1:14550 for MAVProxy or QGroundControl)")
+    p.add_argument("--nmea0183", default=None, metavar="URL",
+                   help="a chart plotter's NMEA 0183 for the autopilot of a two-process run (its leg steers NAV "
+                        "mode): udpin:HOST:PORT listens for the plotter's UDP output (e.g. udpin:127.0.0.1:10110 "
+                        "for OpenCPN on this host), tcp:HOST:PORT connects to its TCP server")
     p.add_argument("--out", default=None, help="output directory (default out/<scenario name>)")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     p.set_defaults(func=run_command)
@@ -61,8 +65,18 @@ def run_command(args) -> int:
         raise UserError(f"--speed {args.speed} given with --mode {args.mode}: --speed applies to --mode accelerated only")
     if args.speed is not None and not args.speed > 0:
         raise UserError(f"--speed must be a positive factor, got {args.speed}")
-    if args.gcs is not None and args.in_process:
-        raise UserError("--gcs is for a two-process run: the in-process loop has no autopilot process to connect to")
+    for flag, value in (("--gcs", args.gcs), ("--nmea0183", args.nmea0183)):
+        if value is not None and args.in_process:
+            raise UserError(f"{flag} is for a two-process run: the in-process loop has no autopilot process to "
+                            "connect to")
+    if args.nmea0183 is not None:
+        from autopilot.plotter import parse_plotter_url
+
+        try:
+            parse_plotter_url(args.nmea0183)
+        except ValueError as exc:
+            raise UserError(f"--nmea0183: {exc}") from None
+    autopilot_args = (["--gcs", args.gcs] if args.gcs else []) + (["--nmea0183", args.nmea0183] if args.nmea0183 else [])
     if args.bus is not None:
         if args.in_process:
             raise UserError("--bus applies to the two-process run, not to --in-process (which has no wire)")
@@ -90,7 +104,7 @@ def run_command(args) -> int:
         metrics = run_over_wire(scenario, pathlib.Path(args.scenario), mode=args.mode,
                                 speed=args.speed or (1.0 if args.mode != "accelerated" else 10.0),
                                 out_dir=out, progress=not args.json and sys.stderr.isatty(),
-                                child_args={"autopilot": ["--gcs", args.gcs]} if args.gcs else None)
+                                child_args={"autopilot": autopilot_args} if autopilot_args else None)
     if args.json:
         from hil.wire.records import json_safe
 

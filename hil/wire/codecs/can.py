@@ -14,6 +14,11 @@ Semantic signals and their units (SI inside, rpm and lat/lon degrees as the cont
     lat, lon                                      deg
     sog                                           m/s
     xte                                           m     (> 0 = ship to starboard of the track)
+    nav_origin_wp, nav_destination_wp             -     a chart plotter's leg (129284): waypoint numbers
+    nav_destination_lat, nav_destination_lon      deg   ... and the destination's position
+    nav_bearing_origin_to_destination             rad   [0, 2 pi)
+    route_wp0_id, route_wp0_lat, route_wp0_lon    -, deg, deg   a plotter's route list (129285): origin
+    route_wp1_id, route_wp1_lat, route_wp1_lon    -, deg, deg   ... and destination
 
 Matching: 29-bit frames are matched by PGN (priority, source and, for PDU1, destination are free);
 11-bit frames by their exact id. "Not available" codes decode to None and None encodes to them. Values
@@ -68,10 +73,23 @@ SEMANTIC_SIGNALS: dict[str, str] = {
     "xte": "m",
     "heading_to_steer": "rad",
     "track_course": "rad",
+    # a chart plotter's leg (autopilot.plotter): 129284 Navigation Data, 129285 Route/WP Information
+    "nav_origin_wp": "",
+    "nav_destination_wp": "",
+    "nav_destination_lat": "deg",
+    "nav_destination_lon": "deg",
+    "nav_bearing_origin_to_destination": "rad",
+    "route_wp0_id": "",
+    "route_wp0_lat": "deg",
+    "route_wp0_lon": "deg",
+    "route_wp1_id": "",
+    "route_wp1_lat": "deg",
+    "route_wp1_lon": "deg",
 }
 
 # unit -> (dimension, factor to the dimension's base unit)
 _UNITS: dict[str, tuple[str, float]] = {
+    "": ("number", 1.0),  # a count or an identifier (a waypoint number)
     "rad": ("angle", 1.0),
     "deg": ("angle", math.pi / 180.0),
     "0.01deg": ("angle", math.pi / 18000.0),
