@@ -151,28 +151,26 @@ class Supervisor:
         events: list = []
         self._monitor(t, heading_t, heading, heading_secondary, heading_secondary_t, events)
         heading_age = t - (t if heading_t is None else heading_t)
-        if timed_out(heading_age, self.heading_timeout_s):
-            self._change(HEADING_LOST, True, t,
-                         f"no heading for {heading_age:.1f} s: rudder midships, rpm held, standby", events)
-        else:
-            self._change(HEADING_LOST, False, t, "heading back: in standby until engaged again", events)
+        self._watch(HEADING_LOST, t, heading_age, self.heading_timeout_s,
+                    f"no heading for {heading_age:.1f} s: rudder midships, rpm held, standby",
+                    "heading back: in standby until engaged again", events)
         fix_age = t - (t if fix_t is None else fix_t)
-        if timed_out(fix_age, self.position_timeout_s):
-            self._change(POSITION_LOST, True, t,
-                         f"no position fix for {fix_age:.1f} s: dead reckoning from the last one "
-                         "with the last speed and course over ground", events)
-        else:
-            self._change(POSITION_LOST, False, t, "position back: steering on the fixes again", events)
+        self._watch(POSITION_LOST, t, fix_age, self.position_timeout_s,
+                    f"no position fix for {fix_age:.1f} s: dead reckoning from the last one "
+                    "with the last speed and course over ground",
+                    "position back: steering on the fixes again", events)
         if leg_t is not None:
-            leg_age = t - leg_t
-            if timed_out(leg_age, self.plotter_timeout_s):
-                self._change(PLOTTER_LOST, True, t,
-                             f"no leg from the chart plotter for {leg_age:.1f} s: steering the last leg, "
-                             "then heading hold", events)
-            else:
-                self._change(PLOTTER_LOST, False, t, "chart plotter back: engage NAV to follow its leg", events)
+            self._watch(PLOTTER_LOST, t, t - leg_t, self.plotter_timeout_s,
+                        f"no leg from the chart plotter for {t - leg_t:.1f} s: steering the last leg, "
+                        "then heading hold", "chart plotter back: engage NAV to follow its leg", events)
         return Supervision(heading_lost=self.active[HEADING_LOST.id], position_lost=self.active[POSITION_LOST.id],
                            plotter_lost=self.active[PLOTTER_LOST.id], events=tuple(events))
+
+    def _watch(self, spec: AlertSpec, t: float, age_s: float, timeout_s: float | None, raised: str, cleared: str,
+               events: list) -> None:
+        """`spec` active while something `age_s` old has passed `timeout_s`, with the detail said."""
+        lost = timed_out(age_s, timeout_s)
+        self._change(spec, lost, t, raised if lost else cleared, events)
 
     def _monitor(self, t, heading_t, heading, second, second_t, events: list) -> None:
         """The heading monitor (module doc): both readings fresh (within the heading timeout) and
