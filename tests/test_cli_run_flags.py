@@ -27,6 +27,8 @@ def hil(*args):
     (["--duration", "nan", "--in-process"], "--duration: a positive number of seconds expected, got nan"),
     (["--duration", "ten"], "--duration: a number of seconds expected, got 'ten'"),
     (["--in-process", "--gcs", "udpout:127.0.0.1:14550"], "--gcs is for a two-process run"),
+    (["--in-process", "--nmea0183", "udpin:127.0.0.1:10110"], "--nmea0183 is for a two-process run"),
+    (["--nmea0183", "serial:/dev/ttyUSB0"], "--nmea0183: expected udpin:HOST:PORT"),
 ])
 def test_bad_flags_fail_fast_with_a_named_error(args, needle, tmp_path):
     res = hil("run", SEED, "--out", str(tmp_path / "o"), *args)
