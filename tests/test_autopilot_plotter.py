@@ -263,3 +263,45 @@ def test_the_link_connects_to_a_tcp_plotter_and_reconnects_when_it_drops():
     finally:
         link.close()
         server.close()
+
+
+def test_the_autopilot_process_takes_a_leg_from_an_nmea2000_plotter_on_the_bus_from_its_source_only():
+    """The service's receive path on a real bus (python-can udp_multicast): 129285 and 129284 from the
+    configured plotter give the core its leg; the same from another device are refused and counted."""
+    import dataclasses
+
+    from hil.testing import BusProbe, private_bus_spec
+
+    from autopilot.service import AutopilotService, ServiceOptions
+
+    bus = private_bus_spec("udp_multicast")
+    cfg = dataclasses.replace(config(), sources=source_policy_from_table({"plotter": 0x30}))
+    service = AutopilotService(cfg, ServiceOptions(mode="lockstep", bus=bus,
+                                                   mavlink_url=f"udpout:127.0.0.1:{free_udp_port()}"))
+    service.open()
+    origin, dest = geo(500.0, 0.0), geo(500.0, 2000.0)
+    route = {"route_wp0_id": 7, "route_wp0_lat": origin[0], "route_wp0_lon": origin[1],
+             "route_wp1_id": 8, "route_wp1_lat": dest[0], "route_wp1_lon": dest[1]}
+    nav = {"nav_origin_wp": 7, "nav_destination_wp": 8, "nav_destination_lat": dest[0],
+           "nav_destination_lon": dest[1]}
+    try:
+        with BusProbe(bus) as probe:
+            def settle(key, n):
+                end = time.monotonic() + 3.0
+                while service.stats[key] < n and time.monotonic() < end:
+                    service.drain(0.05)
+
+            probe.send(route, source=0x31)
+            probe.send(nav, source=0x31)                       # not the plotter: refused
+            settle("refused_plotter_source", 11)                # counted per value: 6 of 129285, 5 of 129284
+            service.poll_plotter(1.0)
+            assert service.autopilot.leg is None and service.stats["refused_plotter_source"] == 11
+            probe.send(route, source=0x30)
+            probe.send(nav, source=0x30)
+            settle("n2k_plotter_129284", 1)
+            service.poll_plotter(2.0)
+    finally:
+        service.close()
+    (o_n, o_e), (d_n, d_e) = service.autopilot.leg
+    assert (o_n, o_e) == pytest.approx((500.0, 0.0), abs=0.05) and (d_n, d_e) == pytest.approx((500.0, 2000.0), abs=0.05)
+    assert service.autopilot.leg_t == 2.0 and service.plotter.leg.origin_from == "waypoint"
