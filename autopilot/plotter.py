@@ -100,13 +100,14 @@ def _distance_m(a, b) -> float:
 
 def _signed_xte_m(magnitude, steer: str, unit: str = "N") -> float | None:
     """A plotter's cross-track error as shiphil's signed metres: 'steer L' means the ship is to starboard
-    of the track (+), 'steer R' to port (-)."""
-    if magnitude in (None, ""):
-        return None
+    of the track (+), 'steer R' to port (-). None when it says no direction or unit (some plotters leave
+    the direction empty at 0): the XTE is only kept for comparison, the sentence still counts."""
     scale = {"N": NM_M, "K": KM_M}.get(unit or "N")
-    if scale is None or steer not in ("L", "R"):
-        raise ValueError(f"cross-track error {magnitude!r} {steer!r} {unit!r}")
+    if magnitude in (None, "") or scale is None or steer not in ("L", "R"):
+        return None
     value = float(magnitude) * scale
+    if not math.isfinite(value):
+        raise ValueError(f"cross-track error {magnitude!r}")
     return value if steer == "L" else -value
 
 

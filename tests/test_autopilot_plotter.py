@@ -89,6 +89,9 @@ def test_bad_sentences_are_counted_never_raised():
     assert p.stats["nmea0183_bad_checksum"] == 2
     assert p.stats["nmea0183_bad_sentence"] == 4
     assert p.leg is None
+    no_direction = rmb("001", "002", *geo(1000.0, 0.0), steer="")          # XTE without a direction:
+    assert p.feed_line(no_direction, 0.5, geo(0.0, 0.0)) is not None and p.xte_m is None   # the leg, no XTE
+    p = PlotterInput()
     invalid = rmb("001", "002", *geo(1000.0, 0.0), status="V")              # the plotter: not valid
     assert p.feed_line(invalid, 1.0, geo(0.0, 0.0)) is None and p.stats["nmea0183_invalid"] == 1
     gga = str(pynmea2.GGA("GP", "GGA", ("120000", "3848.000", "N", "12200.000", "W", "1", "08", "1.0", "0", "M",
