@@ -1,9 +1,9 @@
 """Decoders that survive anything (property-based, hypothesis): random and mutated CAN frames through
 the profile, fast packets truncated and interleaved, MAVLink bytes with bad CRCs, truncations and
-NaN/Inf floats. The result asked of every decoder: it never raises, every frame it drops is counted,
-and no value it hands on is outside the field's valid range or not finite (so no order is ever
-built from a bad value). About 1.2e4 examples in all here; `python -m benchmarks fuzz` runs 1e5 per
-decoder."""
+NaN/Inf floats, a chart plotter's NMEA 0183 sentences (autopilot.plotter). The result asked of every
+decoder: it never raises, every frame it drops is counted, and no value it hands on is outside the
+field's valid range or not finite (so no order is ever built from a bad value). About 1.2e4 examples
+in all here; `python -m benchmarks fuzz` runs 1e5 per decoder."""
 
 import math
 import struct
@@ -128,3 +128,22 @@ def test_nan_and_inf_floats_on_the_wire_are_refused(bad, slot, which):
     packet = msg.pack(link)
     for parsed in mv.MavlinkCodec(1, 1).parse(packet):
         _check_parsed(parsed)
+
+
+@given(st.sampled_from(["RMB", "APB", "XTE", "RMC"]), st.lists(st.text(alphabet="0123456789.,-NSEWLRAVK*$ ", max_size=12),
+                                                          max_size=16), st.booleans())
+@settings(max_examples=200, deadline=None)
+def test_a_chart_plotters_sentences_never_raise_and_every_one_is_accounted_for(kind, fields, good_checksum):
+    """autopilot.plotter: whatever a plotter sends (checksummed or not), feed_line answers a leg or
+    None and counts the line as used, bad, invalid or ignored; it never raises."""
+    import pynmea2
+
+    from autopilot.plotter import PlotterInput
+
+    body = "EC" + kind + "," + ",".join(fields)
+    checksum = pynmea2.NMEASentence.checksum(body) if good_checksum else 0
+    p = PlotterInput()
+    p.feed_line(f"${body}*{checksum:02X}", 1.0, (38.8, 122.0))
+    assert sum(p.stats[k] for k in ("nmea0183_RMB", "nmea0183_APB", "nmea0183_XTE", "nmea0183_RMC",
+                                    "nmea0183_bad_checksum", "nmea0183_bad_sentence", "nmea0183_invalid",
+                                    "nmea0183_ignored")) >= 1
