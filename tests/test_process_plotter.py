@@ -33,16 +33,16 @@ from test_process_wire import write_scenario
 
 pytestmark = pytest.mark.slow
 
-DURATION_S = 220.0
+DURATION_S = 200.0
 LEG_AT_S = 3.0
 # the plotter's destination, from the ship's position at LEG_AT_S: 3000 m on a bearing of 38.5 deg, 12
 # deg to starboard of the ship's course (the scenario's route runs 26.6 deg to WP1 at 894 m, then 77
-# deg). Container ship A, steered by ILOS + PID, swings 54 m to port of the new leg at 60 s and is
-# within 2.5 m of it from 160 s on (measured in process). SMC, the default, swings about +-50, 32,
+# deg). Container ship A, steered by ILOS + PID, swings 54 m to port of the new leg at 60 s and stays
+# within 2.5 m of it over 160-200 s (measured in process). SMC, the default, swings about +-50, 32,
 # 22, 8 m with a 120 s period and needs about 330 s to settle: too long for the suite.
 LEG_M = 3000.0
 LEG_BEARING_DEG = 38.5
-SETTLED_FROM_S = 180.0
+SETTLED_FROM_S = 160.0
 
 
 def test_a_chart_plotter_hands_the_ship_a_leg_it_turns_onto_and_holds(tmp_path):
@@ -111,7 +111,7 @@ def test_a_chart_plotter_hands_the_ship_a_leg_it_turns_onto_and_holds(tmp_path):
     assert result["duration_s"] == pytest.approx(DURATION_S, abs=0.5)
     assert nav_at is not None and nav_at < LEG_AT_S + 10.0, modes[-20:]
     stats = json.loads((tmp_path / "run" / "autopilot_stats.json").read_text())
-    assert stats.get("plotter_lost", 0) == 0 and stats["nmea0183_RMB"] >= 150 and stats["nmea0183_APB"] >= 150
+    assert stats.get("plotter_lost", 0) == 0 and stats["nmea0183_RMB"] >= 140 and stats["nmea0183_APB"] >= 140
     assert stats.get("nmea0183_bad_checksum", 0) == 0 and stats["plotter_leg"]["destination_id"] == "PLT1"
     assert stats["plotter_leg"]["origin_from"] == "ship"           # origin START is no waypoint it knows
     # the plant's states: the ship turned onto the plotter's leg and holds it
