@@ -61,9 +61,6 @@ import math
 from dataclasses import dataclass, fields
 
 import numpy as np
-from filterpy.common import Q_discrete_white_noise, van_loan_discretization
-from filterpy.kalman import KalmanFilter
-from scipy.stats import chi2
 
 from hil.wire.angles import wrap_2pi, wrap_pi
 from hil.wire.errors import UserError
@@ -335,6 +332,10 @@ class NavigationFilter:
                      "cog_rad": max(math.radians(c.gnss_cog_noise_deg), _FLOOR["cog_rad"]),
                      "heading_rad": max(math.radians(c.heading_noise_deg), _FLOOR["heading_rad"]),
                      "yaw_rate_radps": max(math.radians(c.yaw_rate_noise_degps), _FLOOR["yaw_rate_radps"])}
+        # filterpy and scipy load with the Kalman filter only (it is opt-in): the default low-pass
+        # estimator starts the autopilot without them (about 1.5 s of imports)
+        from scipy.stats import chi2
+
         self._gate = float(chi2.ppf(c.gate_probability, 2))
         self.reset()
 
@@ -382,6 +383,8 @@ class NavigationFilter:
             kw = math.radians(c.wave_heading_sigma_deg) * math.sqrt(4.0 * c.wave_damping * w0)
             if len(self._wave_cache) > 256:
                 self._wave_cache.clear()
+            from filterpy.common import van_loan_discretization
+
             block = self._wave_cache[key] = van_loan_discretization(a, np.array([[0.0], [kw]]), dt)
         return block
 
@@ -392,6 +395,8 @@ class NavigationFilter:
         if q is None:
             if len(self._yaw_cache) > 256:
                 self._yaw_cache.clear()
+            from filterpy.common import Q_discrete_white_noise
+
             q = self._yaw_cache[key] = Q_discrete_white_noise(2, dt, math.radians(self.config.yaw_accel_noise_degps2) ** 2)
         return q
 
@@ -427,6 +432,8 @@ class NavigationFilter:
 
     def _start(self, t, north, east, psi, r, vel) -> None:
         s = self._sig
+        from filterpy.kalman import KalmanFilter
+
         kf = KalmanFilter(dim_x=self.dim, dim_z=2)
         x = np.zeros(self.dim)
         x[_N[0]], x[_N[1]], x[_PSI], x[_R] = north, east, psi, (r if r is not None else 0.0)

@@ -897,7 +897,7 @@ class AutopilotService:
                                         "origin": list(leg.origin), "destination": list(leg.destination),
                                         "origin_from": leg.origin_from, "xte_m": self.plotter.xte_m}
             if self.costs.enabled:
-                stats["cost_ns"] = dict(self.costs.ns)
+                stats.update(self.costs.as_stats())
             if self.tick_s:
                 from hil.wire.timing import timing_summary
 

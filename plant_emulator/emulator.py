@@ -613,7 +613,7 @@ class PlantEmulator:
                       f"this machine did not keep up with speed {self.clock.speed:g}", file=sys.stderr)
             write_timing_csv(out / "timing.csv", self.timing, per_tick)
         if self.costs.enabled:
-            stats["cost_ns"] = dict(self.costs.ns)
+            stats.update(self.costs.as_stats())
         (out / "plant_stats.json").write_text(json.dumps(stats, indent=2) + "\n")
 
 

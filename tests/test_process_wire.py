@@ -118,6 +118,20 @@ def test_lockstep_is_deterministic(lockstep_runs):
         json.loads((b / "metrics.json").read_text())["max_abs_xte_m"]
 
 
+# sha256 of the short scenario's lockstep states.csv, as main's code wrote it before the lockstep
+# speed-ups of issue 17 (compiled encode plans, leaner receive and log paths): they change speed, not
+# values. A deliberate change of the plant, the autopilot or the wire resolution changes it: take the
+# new hash then, and say why in the commit.
+GOLDEN_STATES_SHA256 = "4a7bf5f61219990f9da49cfa5ae8462eff49b70cba1caa66bb7caa827501b379"
+
+
+def test_lockstep_states_csv_is_the_golden_one(lockstep_runs):
+    import hashlib
+
+    got = hashlib.sha256((lockstep_runs["tmp"] / "a" / "states.csv").read_bytes()).hexdigest()
+    assert got == GOLDEN_STATES_SHA256, "states.csv changed: the run's values moved (see GOLDEN_STATES_SHA256)"
+
+
 def test_run_directory_holds_every_output(lockstep_runs):
     out = lockstep_runs["tmp"] / "a"
     for name in ("states.csv", "can.log", "mavlink.tlog", "metrics.json", "report.md", "track.png",

@@ -59,12 +59,18 @@ class CandumpWriter:
         self.count = 0
 
     def write(self, msg: can.Message, timestamp: float | None = None) -> None:
-        if timestamp is not None:
-            msg = can.Message(
-                timestamp=timestamp, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
-                is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame, dlc=msg.dlc,
-                data=msg.data, is_fd=msg.is_fd, is_rx=msg.is_rx, channel=msg.channel)
-        self._writer.on_message_received(msg)
+        """Log `msg` as it is; with `timestamp`, stamped with it instead of its own stamp (the frame
+        itself is left as it was)."""
+        if timestamp is not None and timestamp != msg.timestamp:
+            # the frame as it went on the wire, only the stamp changed for the line: no new Message
+            own = msg.timestamp
+            msg.timestamp = timestamp
+            try:
+                self._writer.on_message_received(msg)
+            finally:
+                msg.timestamp = own
+        else:
+            self._writer.on_message_received(msg)
         self.count += 1
 
     def __call__(self, msg: can.Message) -> None:  # usable as a python-can Listener callback
@@ -105,6 +111,9 @@ def read_candump(path: str | Path) -> list[can.Message]:
     return list(can.CanutilsLogReader(str(path)))
 
 
+_STAMP = struct.Struct(">Q")  # a tlog entry's time stamp, microseconds
+
+
 class TlogWriter:
     """MAVLink telemetry log. `write(msg_or_packet, time_usec=None)`: a pymavlink message that was
     sent or received (it carries its packed bytes) or raw packet bytes; the timestamp defaults to the
@@ -117,17 +126,17 @@ class TlogWriter:
 
     def write(self, msg_or_packet, time_usec: int | None = None) -> None:
         if isinstance(msg_or_packet, (bytes, bytearray, memoryview)):
-            packet = bytes(msg_or_packet)
+            packet = msg_or_packet
         else:
-            packet = msg_or_packet.get_msgbuf()
+            packet = msg_or_packet.get_msgbuf()  # the bytes it was sent or received as: never packed again
             if not packet:
                 raise mavcodec.CodecError(
                     f"tlog: {msg_or_packet.get_type()} was never packed; pack it with a MavlinkCodec "
                     "or send it first")
-            packet = bytes(packet)
         if time_usec is None:
             time_usec = int(time.time() * 1e6)
-        self._file.write(struct.pack(">Q", int(time_usec)) + packet)
+        self._file.write(_STAMP.pack(int(time_usec)))
+        self._file.write(packet)
         self.count += 1
 
     def flush(self) -> None:

@@ -268,10 +268,19 @@ class WireNode:
         parser = conn.mav
         while True:
             # the kernel's receive stamp belongs to a message only if it starts the datagram read last
-            self.mav_buffer_was_empty = parser.buf_len() == 0
-            msg = conn.recv_msg()
+            empty = self.mav_buffer_was_empty = parser.buf_len() == 0
+            msg = None
+            if not empty:
+                # the next message of the datagram read last, parsed from pymavlink's buffer without
+                # another read of the socket (mavutil's recv_msg would try one per message, and a
+                # failed non-blocking read costs a system call and an exception each time)
+                msg = parser.parse_char(b"")
+                if msg is not None:
+                    conn.post_message(msg)
             if msg is None:
-                return
+                msg = conn.recv_msg()
+                if msg is None:
+                    return
             if msg.get_type() == "BAD_DATA":
                 self.stats["mav_bad_data"] += 1
                 continue

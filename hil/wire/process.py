@@ -15,23 +15,34 @@ from collections import Counter
 
 
 class PhaseTimer:
-    """Per-phase wall-time accumulators (ns) for the wire benchmark, only with --profile-costs.
-    Lockstep results never depend on them: nothing reads the timer but the stats file."""
+    """Per-phase accumulators (ns) for the wire benchmark, only with --profile-costs: wall time
+    (`ns`, what the phase took, waiting included) and this thread's CPU time (`cpu_ns`, what it cost
+    the machine: on a shared, loaded machine the wall split counts the time other programs held the
+    CPU, the CPU split does not). Lockstep results never depend on them: nothing reads the timer but
+    the stats file."""
 
     def __init__(self, enabled: bool):
         self.enabled = enabled
         self.ns: Counter = Counter()
+        self.cpu_ns: Counter = Counter()
         self._t = 0
+        self._c = 0
 
     def start(self) -> None:
         if self.enabled:
             self._t = time.perf_counter_ns()
+            self._c = time.thread_time_ns()
 
     def lap(self, phase: str) -> None:
         if self.enabled:
-            now = time.perf_counter_ns()
+            now, cpu = time.perf_counter_ns(), time.thread_time_ns()
             self.ns[phase] += now - self._t
-            self._t = now
+            self.cpu_ns[phase] += cpu - self._c
+            self._t, self._c = now, cpu
+
+    def as_stats(self) -> dict:
+        """The stats file's ``cost_ns`` (wall) and ``cost_cpu_ns`` (CPU) per phase."""
+        return {"cost_ns": dict(self.ns), "cost_cpu_ns": dict(self.cpu_ns)}
 
 
 class StopRequested(BaseException):

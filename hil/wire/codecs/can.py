@@ -154,6 +154,7 @@ class _MessageSpec:
     sequence: int = 0  # fast-packet sequence counter, per message
     layout: Any = None  # _CompiledLayout or _CantoolsLayout, built when the profile is constructed
     constant_clamps: int = 0  # constants outside their field's range: counted `clamped` per frame, as sent
+    map_fields: tuple = ()  # ((SignalMap, its _Field), ...) in `maps` order, for encode
 
 
 @dataclass(frozen=True)
@@ -201,6 +202,9 @@ def _wrap(value: float, how: str | None) -> float:
 
 def _round_half_away(x: float) -> int:
     return int(math.floor(x + 0.5)) if x >= 0 else -int(math.floor(-x + 0.5))
+
+
+_NO_LIMITS: Mapping[str, float] = {}
 
 
 # ----------------------------------------------------------------------------------------- layouts
@@ -355,9 +359,15 @@ class CanProfile:
             m = spec.dbc_message
             layout = _CompiledLayout if compiled and compile_reason(m) is None else _CantoolsLayout
             spec.layout = layout(m, base, [smap.signal for smap in spec.maps])
+            spec.map_fields = tuple((smap, spec.fields[smap.signal]) for smap in spec.maps)
         self.compiled = {name: spec.layout.compiled for name, spec in specs.items()}
         self.assembler = n2k.FastPacketAssembler()
         self._received: dict[str, tuple] = {}  # as_received: semantic -> (its first map, that field)
+        # encode: per tuple of semantic names, what each name is (mapped or not) and the messages they
+        # fill; per (PGN, source, priority, destination) the 29-bit id. Built on first use, so the
+        # per-frame path does no look-ups by name.
+        self._plans: dict[tuple, tuple] = {}
+        self._ids: dict[tuple, int] = {}
 
     # ------------------------------------------------------------------------------------- loading
     @classmethod
@@ -560,31 +570,49 @@ class CanProfile:
         toward zero is sent instead. A derived field (``sign_of``) follows the value as encoded, so a
         value that encodes as zero carries the field's ``zero`` choice.
         """
-        by_message: dict[str, dict[str, float | None]] = {}
-        for semantic, value in signal_values.items():
-            if semantic not in SEMANTIC_SIGNALS:
-                raise CodecError(f"encode: unknown semantic signal {semantic!r}; expected one of "
-                                 f"{sorted(SEMANTIC_SIGNALS)}")
-            maps = self.signal_maps.get(semantic)
-            if not maps:
-                self.stats["unmapped"] += 1
+        keys = tuple(signal_values)
+        plan = self._plans.get(keys)
+        if plan is None:
+            plan = self._plan(keys)
+        names, specs = plan
+        values: dict[str, float | None] = {}
+        stats = self.stats
+        for semantic, mapped in names:
+            if not mapped:
+                stats["unmapped"] += 1
                 continue
+            value = signal_values[semantic]
             if value is not None:
                 try:
                     value = float(value)
                 except (TypeError, ValueError) as exc:
                     raise CodecError(f"encode: {semantic} = {value!r} is not a number") from exc
                 if not math.isfinite(value):
-                    self.stats["refused_nonfinite"] += 1
+                    stats["refused_nonfinite"] += 1
                     raise CodecError(f"encode: {semantic} = {value!r} is not finite; send None for "
                                      "'not available'")
-            for smap in maps:
-                by_message.setdefault(smap.message, {})[semantic] = value
+            values[semantic] = value
         frames: list[can.Message] = []
-        for mname, values in by_message.items():
-            frames.extend(self._encode_message(self._specs[mname], values, signal_values, source_address,
-                                               priority, destination, limits or {}))
+        for spec in specs:
+            frames.extend(self._encode_message(spec, values, signal_values, source_address,
+                                               priority, destination, limits or _NO_LIMITS))
         return frames
+
+    def _plan(self, keys: tuple) -> tuple:
+        """`encode`'s plan for these semantic names, in their order: ((name, mapped?), ...) and the
+        specs of the messages they fill, in the order of first use. Unknown names raise CodecError
+        (never cached)."""
+        names, specs = [], {}
+        for semantic in keys:
+            if semantic not in SEMANTIC_SIGNALS:
+                raise CodecError(f"encode: unknown semantic signal {semantic!r}; expected one of "
+                                 f"{sorted(SEMANTIC_SIGNALS)}")
+            maps = self.signal_maps.get(semantic)
+            names.append((semantic, bool(maps)))
+            for smap in maps or ():
+                specs.setdefault(smap.message, self._specs[smap.message])
+        plan = self._plans[keys] = (tuple(names), tuple(specs.values()))
+        return plan
 
     def _encode_message(self, spec: _MessageSpec, values: dict, all_values: Mapping, source_address,
                         priority, destination, limits: Mapping[str, float]):
@@ -592,41 +620,47 @@ class CanProfile:
             self.stats["clamped"] += spec.constant_clamps
         codes: dict[str, int] = {}  # derived and mapped codes over the layout's defaults
         sent: dict[str, float] = {}  # semantic -> the value as the receiver will decode it
-        mapped: dict[str, int] = {}
-        for smap in spec.maps:
-            if smap.semantic not in values:
-                continue
-            value = values[smap.semantic]
+        to_raw = self._to_raw
+        for smap, f in spec.map_fields:
+            value = values.get(smap.semantic)
             if value is None:
-                continue  # stays not available
-            value = _wrap(value, smap.wrap)
-            f = spec.fields[smap.signal]
-            limit = limits.get(smap.semantic)
+                continue  # not given, or not available: stays not available
+            wrap = smap.wrap
+            if wrap is not None:
+                value = _wrap(value, wrap)
+            limit = limits.get(smap.semantic) if limits else None
             if limit is not None:
                 value = min(max(value, -abs(limit)), abs(limit))
-            code = self._to_raw(f, smap.gain * value + smap.offset, wrap=smap.wrap)
-            decoded = ((code * f.scale + f.offset) - smap.offset) / smap.gain
+            gain, offset = smap.gain, smap.offset
+            code = to_raw(f, gain * value + offset, wrap=wrap)
+            decoded = ((code * f.scale + f.offset) - offset) / gain
             if limit is not None and abs(decoded) > abs(limit):
                 # one code toward zero: the nearest was at most half a step beyond the limit
-                code -= 1 if (decoded > 0) == (f.scale / smap.gain > 0) else -1
-                decoded = ((code * f.scale + f.offset) - smap.offset) / smap.gain
-            mapped[smap.signal] = code
+                code -= 1 if (decoded > 0) == (f.scale / gain > 0) else -1
+                decoded = ((code * f.scale + f.offset) - offset) / gain
+            codes[smap.signal] = code
             sent.setdefault(smap.semantic, decoded)
-        for sname, rule in spec.derived.items():
-            v = sent.get(rule["sign_of"], all_values.get(rule["sign_of"]))
-            if v is None or not math.isfinite(v):
-                continue
-            choice = rule.get("positive") if v > 0 else rule.get("negative") if v < 0 else rule.get("zero")
-            if choice is not None:
-                codes[sname] = self._to_raw(spec.fields[sname], float(choice))
-        codes.update(mapped)
+        if spec.derived:
+            derived: dict[str, int] = {}
+            for sname, rule in spec.derived.items():
+                v = sent.get(rule["sign_of"], all_values.get(rule["sign_of"]))
+                if v is None or not math.isfinite(v):
+                    continue
+                choice = rule.get("positive") if v > 0 else rule.get("negative") if v < 0 else rule.get("zero")
+                if choice is not None:
+                    derived[sname] = to_raw(spec.fields[sname], float(choice))
+            derived.update(codes)  # a mapped signal wins over a derived one
+            codes = derived
         data = spec.layout.pack(codes)
-        m = spec.dbc_message
         if spec.pgn is None:
-            return [can.Message(arbitration_id=m.frame_id, is_extended_id=False, data=data)]
-        can_id = n2k.compose_id(
-            spec.pgn, source_address, spec.priority if priority is None else priority,
-            spec.destination if destination is None else destination)
+            return [can.Message(arbitration_id=spec.dbc_message.frame_id, is_extended_id=False, data=data)]
+        key = (spec.pgn, source_address, priority, destination)
+        can_id = self._ids.get(key)
+        if can_id is None:
+            can_id = n2k.compose_id(
+                spec.pgn, source_address, spec.priority if priority is None else priority,
+                spec.destination if destination is None else destination)
+            self._ids[key] = can_id
         if not spec.fast_packet:
             return [can.Message(arbitration_id=can_id, is_extended_id=True, data=data)]
         chunks = n2k.fast_packet_frames(data, spec.sequence)

@@ -28,6 +28,9 @@ from dataclasses import dataclass
 # MAVLink 2 framing must be chosen before pymavlink's mavutil is first imported (it picks its dialect
 # module, v10 or v20, from this variable).
 os.environ.setdefault("MAVLINK20", "1")
+# and the dialect the bench speaks (mavutil otherwise loads the "all" dialect at import, to replace
+# it with ardupilotmega at the first connection: tens of ms of start-up for nothing)
+os.environ.setdefault("MAVLINK_DIALECT", "ardupilotmega")
 
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
