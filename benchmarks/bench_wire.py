@@ -5,7 +5,13 @@
    dt 0.1 s, 10 Hz control): simulated time / wall time, with the wall time of the stepping loop alone
    (the plant's loop, from its first tick to DONE) and of the whole run (process start-up, report);
    per-tick cost split of each process (encode, send, receive = waiting for the other side, decode,
-   control, model, sensors, log), from both programs' ``--profile-costs``.
+   control, model, sensors, log), from both programs' ``--profile-costs``, in wall time and in CPU
+   time (what the phase cost the machine: on a shared machine the wall split also counts the time
+   other programs held the CPU); beside it, in the same run, the floor under it: the raw loopback
+   UDP round trip between two processes and the in-process loop (`hil run --in-process`: the same
+   pieces without the wire), and the ratio of the lockstep loop to it; and the start-up: each
+   program's imports (``python -X importtime``), the `hil` command's own, and the wall time from
+   the run's start to the first tick, to the end of the run and to the report.
 2. Realtime at 20 Hz (seed route with dt 0.05 s, 20 Hz control) for ``--duration`` seconds:
    sensor-to-setpoint latency p50/p99 (plant publishes the tick -> the HIL_ACTUATOR_CONTROLS for it
    arrives at the plant's socket, by the kernel's receive stamp) and control-period jitter p50/p99
@@ -32,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import pathlib
 import re
@@ -43,9 +50,13 @@ import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SEED = ROOT / "scenarios" / "seed_route.toml"
-# the bench's goals (docs/bench.md, Benchmark): lockstep >= 100x real time; realtime 20 Hz on loopback
-# latency p99 < 2 ms and jitter p99 < 1 ms; each run prints met or MISSED against them
-GOAL_LOCKSTEP_X = 100.0
+# the bench's goals (docs/bench.md, Benchmark): lockstep >= 300x real time in the stepping loop and
+# >= 200x for the whole run, encode + decode <= 60 us per tick per process, start to first tick < 1 s;
+# realtime 20 Hz on loopback latency p99 < 2 ms and jitter p99 < 1 ms; each run prints met or MISSED
+GOAL_LOCKSTEP_X = 300.0
+GOAL_LOCKSTEP_WHOLE_X = 200.0
+GOAL_CODEC_US = 60.0
+GOAL_FIRST_TICK_S = 1.0
 GOAL_LATENCY_P99_MS = 2.0
 GOAL_JITTER_P99_MS = 1.0
 
@@ -103,10 +114,43 @@ def variant(text: str, **values) -> str:
     return text.replace("'", '"')
 
 
-def per_tick(stats_path: pathlib.Path) -> tuple[dict, int]:
+def per_tick(stats_path: pathlib.Path, key: str = "cost_ns") -> tuple[dict, int]:
+    """Per-tick microseconds of each phase from a program's stats file (`key`: ``cost_ns`` wall,
+    ``cost_cpu_ns`` CPU)."""
     st = json.loads(stats_path.read_text())
     n = max(1, st["ticks"])
-    return {k: v / n / 1000.0 for k, v in st.get("cost_ns", {}).items()}, n
+    return {k: v / n / 1000.0 for k, v in st.get(key, {}).items()}, n
+
+
+def import_seconds(module: str) -> float:
+    """Wall seconds a fresh interpreter takes to import `module` (``python -X importtime``'s
+    cumulative figure of it; the interpreter's own start not included)."""
+    run = subprocess.run([sys.executable, "-X", "importtime", "-c", f"import {module}"], capture_output=True,
+                         text=True, cwd=ROOT, env={**os.environ, "MPLBACKEND": "Agg"})
+    for line in reversed(run.stderr.splitlines()):
+        parts = line.split("|")
+        if len(parts) == 3 and parts[2].strip() == module:
+            return int(parts[1]) / 1e6
+    raise SystemExit(f"bench_wire: python -X importtime gave no figure for {module}: {run.stderr[-300:]}")
+
+
+def in_process_floor(scenario) -> float:
+    """Wall seconds of the in-process loop on `scenario` (the wire's pieces without the wire), best of 2."""
+    from hil.bench.closed_loop import run_in_process
+
+    best = math.inf
+    for _ in range(2):
+        t0 = time.perf_counter()
+        run_in_process(scenario)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def startup_figures() -> dict:
+    """Imports of each program and of the `hil` command (seconds, `import_seconds`)."""
+    return {"plant-emulator": import_seconds("plant_emulator.__main__"),
+            "autopilot": import_seconds("autopilot.__main__"),
+            "hil run": import_seconds("hil.bench.commands.run") + import_seconds("hil.bench.runner")}
 
 
 def lockstep_bench(out: pathlib.Path, extra: list[str], detail: bool) -> dict:
@@ -114,30 +158,57 @@ def lockstep_bench(out: pathlib.Path, extra: list[str], detail: bool) -> dict:
     from hil.bench.runner import run_over_wire
     from hil.wire.scenario import load_scenario
 
+    from hil.wire.timing import timing_summary
+
     scenario = load_scenario(SEED)
     flags = ["--profile-costs"] + extra
+    if detail:
+        rtt = timing_summary(udp_round_trip())
+        floor_s = in_process_floor(scenario)
+        imports = startup_figures()
+    stages: dict = {}
     wall0 = time.perf_counter()
     metrics = run_over_wire(scenario, SEED, mode="lockstep", speed=1.0, out_dir=out, progress=False,
-                            child_args={"plant-emulator": flags, "autopilot": flags})
+                            child_args={"plant-emulator": flags, "autopilot": flags}, timings=stages)
     wall = time.perf_counter() - wall0
     plant, ticks = per_tick(out / "plant_stats.json")
     pilot, _ = per_tick(out / "autopilot_stats.json")
     loop_wall = sum(plant.values()) * ticks / 1e6
     sim = metrics["duration_s"]
     if detail:
+        plant_cpu, _ = per_tick(out / "plant_stats.json", "cost_cpu_ns")
+        pilot_cpu, _ = per_tick(out / "autopilot_stats.json", "cost_cpu_ns")
         print(f"lockstep, seed route over the wire: {sim:.0f} s simulated, {ticks} ticks "
               f"(dt {scenario.dt_s} s, {scenario.control_rate_hz:g} Hz), reached={metrics['reached']}, "
               f"lockstep time-outs {metrics['lockstep_timeouts']}, flags: {' '.join(extra) or 'defaults'}")
         print(f"  stepping loop: {loop_wall:7.2f} s wall -> {sim / loop_wall:6.1f} x real time "
               f"({loop_wall / ticks * 1e6:.0f} us per tick)")
         print(f"  whole run    : {wall:7.2f} s wall -> {sim / wall:6.1f} x real time (with start-up, logs, report)")
-        print(f"  goal {GOAL_LOCKSTEP_X:g}x: stepping loop {verdict(sim / loop_wall, GOAL_LOCKSTEP_X, True)}, "
-              f"whole run {verdict(sim / wall, GOAL_LOCKSTEP_X, True)}")
+        print(f"  in-process   : {floor_s:7.2f} s wall -> {sim / floor_s:6.1f} x real time (the same pieces, no wire: "
+              f"the floor); lockstep loop / in-process = {loop_wall / floor_s:.2f}")
+        print(f"  loopback UDP round trip between two processes: p50 {rtt.p50_ms * 1000:.0f} us, "
+              f"p99 {rtt.p99_ms * 1000:.0f} us")
+        print(f"  goals: stepping loop {verdict(sim / loop_wall, GOAL_LOCKSTEP_X, True)}, "
+              f"whole run {verdict(sim / wall, GOAL_LOCKSTEP_WHOLE_X, True)}")
         phases = ["encode", "send", "receive", "decode", "control", "model", "sensors", "log", "other"]
-        print(f"  {'per tick (us)':<16}" + "".join(f"{p:>9}" for p in phases) + f"{'sum':>9}")
-        for name, costs in (("plant-emulator", plant), ("autopilot", pilot)):
-            print(f"  {name:<16}" + "".join(f"{costs.get(p, 0.0):9.1f}" for p in phases) + f"{sum(costs.values()):9.1f}")
+        for title, rows in (("wall", (("plant-emulator", plant), ("autopilot", pilot))),
+                            ("CPU", (("plant-emulator", plant_cpu), ("autopilot", pilot_cpu)))):
+            print(f"  {'per tick, ' + title + ' (us)':<22}" + "".join(f"{p:>9}" for p in phases) + f"{'sum':>9}")
+            for name, costs in rows:
+                print(f"  {name:<22}" + "".join(f"{costs.get(p, 0.0):9.1f}" for p in phases)
+                      + f"{sum(costs.values()):9.1f}")
         print("  (receive = waiting in select for the other process plus the recv calls; the two rows overlap in time)")
+        for name, costs in (("plant-emulator", plant_cpu), ("autopilot", pilot_cpu)):
+            codec = costs.get("encode", 0.0) + costs.get("decode", 0.0)
+            print(f"  goal encode + decode, {name} (CPU): {verdict(codec, GOAL_CODEC_US, False)} us per tick")
+        first = stages.get("first_tick", math.nan)
+        print(f"  start-up (wall s): imports plant-emulator {imports['plant-emulator']:.2f}, autopilot "
+              f"{imports['autopilot']:.2f}, hil run {imports['hil run']:.2f}; run start -> first tick {first:.2f} "
+              f"(plant listening {stages.get('plant_listening', math.nan):.2f}, autopilot ready "
+              f"{stages.get('autopilot_ready', math.nan):.2f}), -> programs ended "
+              f"{stages.get('stopped', math.nan):.2f}, -> report {stages.get('report', math.nan):.2f}")
+        print(f"  goal start -> first tick: {verdict(first, GOAL_FIRST_TICK_S, False)} s "
+              "(plus the hil command's own interpreter start and imports)")
     return {"loop_x": sim / loop_wall, "whole_x": sim / wall}
 
 

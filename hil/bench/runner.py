@@ -352,14 +352,20 @@ def _clean_outputs(out: pathlib.Path) -> None:
 
 def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float = 1.0, out_dir="out/run",
                   progress: bool = False, *, child_args: dict | None = None, timeout_s: float | None = None,
-                  report: bool = True) -> dict:
+                  report: bool = True, timings: dict | None = None) -> dict:
     """Run `scenario` with autopilot and plant-emulator as two OS processes; see the module doc.
 
     `child_args` ({"plant-emulator": [...], "autopilot": [...]}) appends flags to a child's command
     line (bench tests use it for fault injection); `timeout_s` bounds the whole run (default: from
     the scenario's duration and the mode); `report=False` skips report.md and its plots (a campaign's
-    runs, whose directories are thrown away).
+    runs, whose directories are thrown away). `timings` (a dict, for the wire benchmark) is filled with
+    the wall seconds from the call to each stage: ``plant_listening``, ``autopilot_ready``,
+    ``first_tick`` (the plant's RUNNING: its first tick goes out next), ``done`` (its DONE),
+    ``stopped`` (both programs ended), ``report`` (report.md and plots written; with `report`).
     """
+    t_call = time.monotonic()
+    stage = (lambda name: timings.__setitem__(name, time.monotonic() - t_call)) if timings is not None \
+        else (lambda name: None)
     from hil.bench.closed_loop import autopilot_config_from_scenario, load_scenario_ship, run_metrics
     from hil.wire.node import AUTOPILOT_ADDRESS, ENGINE_ADDRESS, PLANT_ADDRESS
     from hil.wire.records import read_states_csv, write_faults_csv, write_metrics_json
@@ -442,9 +448,12 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
         if report:
             threading.Thread(target=_preload_plotting, name="preload-matplotlib", daemon=True).start()
         plant.wait_line("LISTENING", START_TIMEOUT_S)
+        stage("plant_listening")
         autopilot.start()
         autopilot.wait_line("READY", START_TIMEOUT_S, others=(plant,))
+        stage("autopilot_ready")
         plant.wait_line("RUNNING", START_TIMEOUT_S, others=(autopilot,))
+        stage("first_tick")
         deadline = time.monotonic() + timeout_s
         seen = 0
         while True:
@@ -457,6 +466,7 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
                     parts = line.split()
                     bar.update(float(parts[1]), f"WP{parts[3]}")
             if any(line == "DONE" for line in new):
+                stage("done")
                 break
             if not plant.alive():
                 if plant.proc.returncode == 0:
@@ -483,6 +493,7 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
     finally:
         _stop_all(children)
     bar.done()
+    stage("stopped")
 
     rows = read_states_csv(out / "states.csv")
     metrics = run_metrics(rows, scenario, config, ship.name, ship.rudder_rate)
@@ -501,4 +512,5 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
     write_faults_csv(out / "faults.csv", metrics.get("faults") or [])
     if report:
         metrics["report"] = str(build_report(out, info, metrics))
+        stage("report")
     return metrics

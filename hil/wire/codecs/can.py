@@ -205,6 +205,7 @@ def _round_half_away(x: float) -> int:
 
 
 _NO_LIMITS: Mapping[str, float] = {}
+_RX_IDS_KEPT = 1024  # decode's cache of parsed 29-bit ids (a bus has a few dozen)
 
 
 # ----------------------------------------------------------------------------------------- layouts
@@ -368,6 +369,7 @@ class CanProfile:
         # per-frame path does no look-ups by name.
         self._plans: dict[tuple, tuple] = {}
         self._ids: dict[tuple, int] = {}
+        self._rx_ids: dict[int, tuple] = {}  # decode: 29-bit id of a known PGN -> (its spec, its CanId)
 
     # ------------------------------------------------------------------------------------- loading
     @classmethod
@@ -708,8 +710,16 @@ class CanProfile:
             return None
         cid = None
         if msg.is_extended_id:
-            cid = n2k.parse_id(msg.arbitration_id)
-            spec = self._by_pgn.get(cid.pgn)
+            known = self._rx_ids.get(msg.arbitration_id)
+            if known is None:
+                cid = n2k.parse_id(msg.arbitration_id)
+                spec = self._by_pgn.get(cid.pgn)
+                if spec is not None:
+                    if len(self._rx_ids) >= _RX_IDS_KEPT:  # a flood of ids of known PGNs: start again
+                        self._rx_ids.clear()
+                    self._rx_ids[msg.arbitration_id] = (spec, cid)
+            else:
+                spec, cid = known
         else:
             spec = self._by_std_id.get(msg.arbitration_id)
         if spec is None:
@@ -736,13 +746,12 @@ class CanProfile:
             self.stats["short_frame_padded"] += 1
             data = data.ljust(length, b"\xff")
         values: dict[str, float | None] = {}
-        fields = spec.fields
-        for smap, r in zip(spec.maps, spec.layout.unpack(data)):
-            f = fields[smap.signal]
+        for (smap, f), r in zip(spec.map_fields, spec.layout.unpack(data)):
             if r < f.raw_min or r > f.raw_max:
                 values[smap.semantic] = None
                 continue
-            values[smap.semantic] = self._from_raw(f, smap, r)
+            value = ((r * f.scale + f.offset) - smap.offset) / smap.gain  # = _from_raw
+            values[smap.semantic] = value if smap.wrap is None else _wrap(value, smap.wrap)
         if cid is None:
             return DecodedFrame(spec.dbc_message.name, None, None, None, None, values)
         return DecodedFrame(spec.dbc_message.name, cid.pgn, cid.source, cid.destination, cid.priority, values)
@@ -765,8 +774,11 @@ class CanProfile:
         """All DBC signals of a single-frame message as physical values (not-available -> None), for
         logs and tools; None if unknown or malformed. Does not touch the fast-packet reassembler."""
         try:
-            spec = (self._by_pgn.get(n2k.parse_id(msg.arbitration_id).pgn) if msg.is_extended_id
-                    else self._by_std_id.get(msg.arbitration_id))
+            if msg.is_extended_id:
+                known = self._rx_ids.get(msg.arbitration_id)
+                spec = known[0] if known is not None else self._by_pgn.get(n2k.parse_id(msg.arbitration_id).pgn)
+            else:
+                spec = self._by_std_id.get(msg.arbitration_id)
             if spec is None or spec.fast_packet or len(msg.data) != spec.dbc_message.length:
                 return None
             raw = spec.layout.unpack_all(bytes(msg.data))
