@@ -38,7 +38,7 @@ from hil.wire.geodesy import GeoOrigin
 from autopilot.alarms import Supervisor, timed_out, validate_timeout
 from autopilot.guidance import GuidanceConfig, GuidanceOutput, LosGuidance, validate_route
 from autopilot.ilos import IlosController, IlosGains
-from autopilot.navigation import Measurements, NavigationConfig, NavState, make_navigation
+from autopilot.navigation import Measurements, NavigationConfig, NavState, Plausibility, make_navigation
 from autopilot.modes import HEADING, MODES, NAV, OPERATOR, STANDBY, TRACK, Facts, ModeEvent, ModeMachine
 from autopilot.pid import HeadingPid, LosPidController, PidGains
 from autopilot.sources import SourcePolicy
@@ -141,6 +141,7 @@ class Autopilot:
     def __init__(self, config: AutopilotConfig):
         self.config = config
         self.navigation = make_navigation(config.origin, config.navigation, config.velocity_tau_s, config.yaw_rate_tau_s)
+        self.plausibility = Plausibility(config.origin, config.navigation)  # before the estimator: what no ship can do
         self.route: tuple | None = config.waypoints_ne_m
         self.guidance: LosGuidance | None = LosGuidance(config.waypoints_ne_m, config.guidance_config())
         self.leg: tuple | None = None  # NAV: ((north, east) origin, (north, east) destination)
@@ -333,6 +334,7 @@ class Autopilot:
 
     # ------------------------------------------------------------------ the tick
     def step(self, meas: Measurements) -> Setpoints:
+        meas = self.plausibility.screen(meas)  # implausible values out, counted; a refused fix ages
         nav = self.navigation.update(meas)
         sup = self.supervisor.update(nav.t, meas.heading_t, meas.fix_t, heading=meas.heading_rad,
                                      heading_secondary=meas.heading_secondary_rad,

@@ -58,7 +58,7 @@ two-process autopilot feeds the same classes with decoded wire messages.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -147,6 +147,109 @@ def validate_measurements(meas: Measurements) -> None:
             raise UserError(f"Measurements.{name}: expected a finite number or None, got {value!r}")
     if not -90.0 <= meas.lat_deg <= 90.0:
         raise UserError(f"Measurements.lat_deg: expected -90..90 deg, got {meas.lat_deg}")
+
+
+# SOG below this: COG is not compared with the heading (a slow ship's drift angle can be anything)
+_DRIFT_CHECK_SOG_MPS = 2.0
+
+
+class Plausibility:
+    """The plausibility check of what the sensors deliver, before the estimator (pure, no clock): a
+    value no ship can produce is refused and counted, so a corrupted frame that decoded into a wrong
+    but valid-looking number (a bit flip past the bus's CRC) reaches neither the controller nor the
+    mission's waypoint switching. `screen(meas)` returns the measurements with the refused values
+    taken out:
+
+    - position: a new fix (its `fix_t` advanced, or every call when `fix_t` is None) further from the
+      last accepted fix than `max_speed_mps` x the time between them + `position_jump_margin_m` is
+      refused: the last accepted fix is handed on with its own time, so the fix ages and the position
+      fall-back (`autopilot.alarms`, position_lost after its timeout) acts as for a lost receiver.
+      Refusals that persist `position_reanchor_s` mean the receiver really is elsewhere (an antenna
+      moved, a jump that stays): the next fix is accepted and counted (``position_reanchored``);
+    - SOG/COG: SOG over `max_speed_mps`, or changed from the last accepted by more than
+      `max_accel_mps2` x the time between them + 0.5 m/s, or COG over `max_drift_angle_deg` from the
+      heading while SOG is over 2 m/s, refuses the pair (the estimator then takes the velocity from
+      the fixes);
+    - rate of turn over `max_yaw_rate_degps`, or changed from the last accepted by more than
+      `max_yaw_accel_degps2` x the time between them + `yaw_rate_margin_degps`, is refused (the
+      estimator differentiates the heading).
+
+    The allowances grow with the time since the last accepted value, so a real change is accepted
+    once it is no longer faster than a ship can make it.
+
+    `stats` counts ``implausible_position``, ``implausible_velocity``, ``implausible_yaw_rate`` and
+    ``position_reanchored``. A flip that moves a value less than its limit passes: a fix at most
+    max_speed x dt + margin away (35 m for 1 Hz fixes by default), which no switching circle notices.
+    """
+
+    def __init__(self, origin: GeoOrigin, config: NavigationConfig | None = None):
+        self.origin = origin  # the route's: positions compared in its tangent plane
+        self.config = config if config is not None else NavigationConfig()
+        self._accepted = None   # (fix time, lat_deg, lon_deg, north_m, east_m) of the last accepted fix
+        self._last_fix_t = None  # the time of the last fix judged (a repeated fix is not judged again)
+        self._refused_since = None
+        self._sog = None   # (time, SOG) last accepted
+        self._rate = None  # (time, rate of turn) last accepted
+        self.stats = {"implausible_position": 0, "implausible_velocity": 0, "implausible_yaw_rate": 0,
+                      "position_reanchored": 0}
+
+    def screen(self, meas: Measurements) -> Measurements:
+        c = self.config
+        changes = {}
+        fix_t = meas.t if meas.fix_t is None else float(meas.fix_t)
+        new_fix = meas.fix_t is None or self._last_fix_t is None or fix_t > self._last_fix_t
+        if new_fix:
+            self._last_fix_t = fix_t
+            self._judge_fix(meas, fix_t)
+        if self._accepted is not None and self._refused_since is not None:
+            t0, lat0, lon0, _n0, _e0 = self._accepted
+            changes.update(lat_deg=lat0, lon_deg=lon0, fix_t=t0)
+        sog, cog = _finite_or_none(meas.sog_mps), _finite_or_none(meas.cog_rad)
+        if sog is not None:
+            last = self._sog
+            if (sog > c.max_speed_mps
+                    or (last is not None and abs(sog - last[1]) > c.max_accel_mps2 * max(fix_t - last[0], 0.0) + 0.5)
+                    or (cog is not None and sog > _DRIFT_CHECK_SOG_MPS and meas.heading_rad is not None
+                        and abs(wrap_pi(cog - meas.heading_rad)) > math.radians(c.max_drift_angle_deg))):
+                if new_fix:
+                    self.stats["implausible_velocity"] += 1
+                changes.update(sog_mps=None, cog_rad=None)
+            elif new_fix:
+                self._sog = (fix_t, sog)
+        rate = _finite_or_none(meas.yaw_rate_radps)
+        if rate is not None:
+            last = self._rate
+            heading_t = meas.t if meas.heading_t is None else float(meas.heading_t)
+            if abs(rate) > math.radians(c.max_yaw_rate_degps) or (last is not None and abs(rate - last[1]) > math.radians(
+                    c.max_yaw_accel_degps2 * max(heading_t - last[0], 0.0) + c.yaw_rate_margin_degps)):
+                self.stats["implausible_yaw_rate"] += 1
+                changes["yaw_rate_radps"] = None
+            else:
+                self._rate = (heading_t, rate)
+        return replace(meas, **changes) if changes else meas
+
+    def _judge_fix(self, meas: Measurements, fix_t: float) -> None:
+        c = self.config
+        lat, lon = meas.lat_deg, meas.lon_deg
+        try:
+            north, east = to_local(lat, lon, self.origin)
+        except (TypeError, ValueError, ArithmeticError):
+            north = east = math.nan
+        if self._accepted is not None:
+            t0, _lat0, _lon0, n0, e0 = self._accepted
+            jump = math.hypot(north - n0, east - e0)
+            allowed = c.max_speed_mps * max(fix_t - t0, 0.0) + c.position_jump_margin_m
+            if not jump <= allowed:
+                self.stats["implausible_position"] += 1
+                if self._refused_since is None:
+                    self._refused_since = fix_t
+                if fix_t - self._refused_since < c.position_reanchor_s - 1e-9:
+                    return
+                self.stats["position_reanchored"] += 1
+        if not (math.isfinite(north) and math.isfinite(east)):
+            return  # nothing to anchor on (validate_measurements refuses it downstream)
+        self._refused_since = None
+        self._accepted = (fix_t, lat, lon, north, east)
 
 
 def velocity_from_sog_cog(sog_mps: float, cog_rad: float) -> tuple[float, float]:
@@ -277,6 +380,15 @@ class NavigationConfig:
     gate_probability: float = 0.9999  # chi-square gate on a fix's innovation (2 dof)
     gate_alert_s: float = 5.0  # rejections persisting this long raise an alert
     gate_reset_s: float = 30.0  # ... and this long re-initialise the position on the fixes
+    # plausibility of what arrives, before either estimator (`Plausibility`): what no ship can do
+    max_speed_mps: float = 25.0  # a fix further from the last accepted one than this speed allows ...
+    position_jump_margin_m: float = 10.0  # ... plus this (receiver noise, a fix's rounding) is refused
+    position_reanchor_s: float = 20.0  # refusals persisting this long: the receiver has moved, accept it
+    max_drift_angle_deg: float = 60.0  # COG this far from the heading (with SOG over 2 m/s) is refused
+    max_yaw_rate_degps: float = 30.0  # a rate of turn beyond this is refused, and one changing faster ...
+    max_yaw_accel_degps2: float = 5.0  # ... than this from the last accepted rate (plus the margin below)
+    yaw_rate_margin_degps: float = 0.5
+    max_accel_mps2: float = 1.0  # SOG changing faster than this from the last accepted (plus 0.5 m/s) is refused
 
     def __post_init__(self):
         if self.filter not in FILTER_KINDS:
@@ -287,7 +399,9 @@ class NavigationConfig:
                 continue
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"navigation.{f.name} must be a finite number >= 0, got {value!r}")
-        for name in ("wave_period_s", "wave_damping", "wave_heading_sigma_deg", "gate_alert_s", "gate_reset_s"):
+        for name in ("wave_period_s", "wave_damping", "wave_heading_sigma_deg", "gate_alert_s", "gate_reset_s",
+                     "max_speed_mps", "position_reanchor_s", "max_drift_angle_deg", "max_yaw_rate_degps",
+                     "max_yaw_accel_degps2", "max_accel_mps2"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"navigation.{name} must be positive, got {getattr(self, name)!r}")
         if not 0.0 < self.gate_probability < 1.0:

@@ -46,8 +46,9 @@ def test_each_controller_steers_back_to_the_track(kind):
 
 def test_switching_and_reached_through_step():
     # the ship jumps 950 m in a tick: the low-pass fall-back takes each fix as it is (the Kalman filter
-    # would blend the jump with its prediction)
-    ap = Autopilot(config(switch_radius_lpp=1.0, navigation=NavigationConfig(filter="lowpass")))
+    # would blend the jump with its prediction), with the plausibility check's speed limit opened
+    # (at its default the jump is refused: test_a_corrupted_fix_is_refused_and_counted)
+    ap = Autopilot(config(switch_radius_lpp=1.0, navigation=NavigationConfig(filter="lowpass", max_speed_mps=1e5)))
     assert ap.step(meas(0.0, 950.0, 0.0, 0.0)).wp_index == 2  # inside 1 Lpp of WP1
     sp = ap.step(meas(0.1, 1000.0, 950.0, 90.0))
     assert sp.reached and sp.wp_index == 2
@@ -130,3 +131,49 @@ def test_autopilot_config_errors_name_the_field(tmp_path, old, new, field):
     with pytest.raises(ConfigError) as err:
         load_autopilot_config(p)
     assert err.value.key == field and "ap.toml" in str(err.value)
+
+
+def test_a_corrupted_fix_is_refused_and_counted():
+    """A fix no ship can reach (a bit flip in 129025 that decoded into a valid-looking position 900 m
+    off) never reaches the guidance: the last accepted fix is handed on and ages, the waypoint stays."""
+    ap = Autopilot(config(switch_radius_lpp=1.0, navigation=NavigationConfig(filter="lowpass")))
+    fixes = [(0.1 * k, 100.0 + 0.7 * k) for k in range(40)]
+    for t, north in fixes[:20]:
+        sp = ap.step(dataclasses.replace(meas(t, north, 0.0, 0.0), fix_t=t))
+    jumped = dataclasses.replace(meas(2.0, 950.0, 0.0, 0.0), fix_t=2.0)  # inside WP1's switching circle
+    sp = ap.step(jumped)
+    assert sp.wp_index == 1 and ap.nav.north_m == pytest.approx(fixes[19][1] + 0.7, abs=0.05)
+    assert ap.plausibility.stats["implausible_position"] == 1
+    for t, north in fixes[21:]:  # good fixes again: accepted, no re-anchoring
+        sp = ap.step(dataclasses.replace(meas(t, north, 0.0, 0.0), fix_t=t))
+    assert sp.wp_index == 1 and ap.nav.north_m == pytest.approx(fixes[-1][1], abs=1e-6)
+    assert ap.plausibility.stats == {"implausible_position": 1, "implausible_velocity": 0,
+                                     "implausible_yaw_rate": 0, "position_reanchored": 0}
+    # a SOG no ship makes, a COG across the heading, a rate of turn of 90 deg/s: refused, counted
+    t = fixes[-1][0] + 0.1
+    ap.step(dataclasses.replace(meas(t, fixes[-1][1] + 0.7, 0.0, 0.0, sog=300.0), fix_t=t))
+    ap.step(dataclasses.replace(meas(t + 0.1, fixes[-1][1] + 1.4, 0.0, 0.0, cog_deg=170.0), fix_t=t + 0.1))
+    sp = ap.step(meas(t + 0.2, fixes[-1][1] + 2.1, 0.0, 0.0, r=math.radians(90.0)))
+    stats = ap.plausibility.stats
+    assert stats["implausible_velocity"] == 2 and stats["implausible_yaw_rate"] == 1
+    assert abs(ap.nav.yaw_rate_radps) < math.radians(1.0) and ap.nav.sog_mps < 10.0
+
+
+def test_a_jump_that_stays_is_accepted_after_the_reanchor_time():
+    """A receiver really elsewhere (an offset that persists): refused, the fix ages (position lost
+    after its timeout), and after position_reanchor_s the new position is taken."""
+    nav = NavigationConfig(filter="lowpass", position_reanchor_s=10.0)
+    ap = Autopilot(config(navigation=nav))
+    lost = []
+    for k in range(300):
+        t = k / 10
+        fix_t = float(k // 10)  # 1 Hz fixes, 2 km further north from 5 s on
+        north = 100.0 + 7.0 * fix_t + (2000.0 if fix_t >= 5.0 else 0.0)
+        sp = ap.step(dataclasses.replace(meas(t, north, 0.0, 0.0), fix_t=fix_t))
+        lost += [(e.t, e.state) for e in sp.alerts if e.id == "position_lost"]
+    assert ap.plausibility.stats["position_reanchored"] == 1
+    assert ap.plausibility.stats["implausible_position"] == 11  # the fixes at 5..15 s, the last taken
+    assert [s for _t, s in lost] == ["active", "normal"]
+    assert lost[0][0] == pytest.approx(4.0 + ap.config.position_timeout_s, abs=0.15)
+    assert lost[1][0] == pytest.approx(15.0, abs=0.15)
+    assert ap.nav.north_m == pytest.approx(100.0 + 7.0 * 29.9 + 2000.0, abs=1.0)
