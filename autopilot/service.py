@@ -200,6 +200,8 @@ class AutopilotService:
         self.plotter_link = None
         self._plotter_leg = None  # a leg from the bus, handed to the core at the next tick
         self._plotter_reply_t = 0.0
+        self.alert_log: list = []  # every alert state change, for autopilot_stats.json ("alerts")
+        self.mode_log: list = []  # every mode change, for autopilot_stats.json ("modes")
 
     # ------------------------------------------------------------------ setup
     def load_params(self) -> None:
@@ -599,6 +601,10 @@ class AutopilotService:
         for event in events:
             if event.active:
                 self.stats[event.id] += 1
+            # the autopilot's own record (autopilot_stats.json), on its own clock: what it raised while
+            # nobody heard its STATUSTEXT (the plant gone) is kept too
+            self.alert_log.append({"t_s": event.t, "id": event.id, "severity": event.severity, "state": event.state,
+                                   "text": event.text})
             self.alert(event.detail, event.text, MAV_SEVERITY_OF[event.severity] if event.active
                        else MAV_SEVERITY_CLEARED)
 
@@ -607,6 +613,9 @@ class AutopilotService:
         stderr and as STATUSTEXT (CRITICAL for the heading fall-back, WARNING for the position
         fall-back and for a refusal, INFO for the operator's changes); counted in the stats."""
         for event in events:
+            if event.changed:
+                self.mode_log.append({"t_s": event.t, "mode": event.mode, "previous": event.previous,
+                                      "text": event.text})
             if not event.accepted:
                 self.stats["mode_refusals"] += 1
                 severity = mav.mavlink2.MAV_SEVERITY_WARNING
@@ -890,7 +899,9 @@ class AutopilotService:
         if self._log_file is not None:
             self._log_file.flush()
         if self.opt.stats_path:
-            stats = {"ticks": self.ticks, **dict(self.stats), "can_stats": dict(self.profile.stats)}
+            stats = {"ticks": self.ticks, **dict(self.stats), "can_stats": dict(self.profile.stats),
+                     "plausibility": dict(self.autopilot.plausibility.stats), "alerts": self.alert_log,
+                     "modes": self.mode_log}
             leg = self.plotter.leg
             if leg is not None:
                 stats["plotter_leg"] = {"origin_id": leg.origin_id, "destination_id": leg.destination_id,

@@ -19,6 +19,7 @@ COMMANDS = {
     "autopilot-config": "hil.bench.commands.autopilot_config",
     "replay": "hil.bench.commands.replay",
     "campaign": "hil.bench.commands.campaign",
+    "faults": "hil.bench.commands.faults",
 }
 
 

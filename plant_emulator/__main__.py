@@ -74,6 +74,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--engine-address", type=nmea_address, default=None,
                    help="address the emulated J1939 engine controller claims; TSC1 speed orders to it are obeyed "
                         "(default 0x00, J1939's engine #1)")
+    p.add_argument("--checkpoint", action="store_true",
+                   help="realtime/accelerated: flush can.log, mavlink.tlog and states.csv and write "
+                        "plant_checkpoint.json every simulated second, so a killed plant can be resumed (--resume)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue a killed plant's run in --out from its plant_checkpoint.json: the logs "
+                        "appended, the ship carried over the outage with the gear and shaft held (docs/faults.md)")
     add_runtime_arguments(p)
     return p
 
@@ -96,6 +102,10 @@ def main(argv=None) -> int:
               "the autopilot has answered each tick over MAVLink (shiphil's handshake), which a device under test "
               "does not do", file=sys.stderr)
         return 2
+    if (args.checkpoint or args.resume) and args.mode == "lockstep":
+        print("plant-emulator: error: --checkpoint and --resume need --mode realtime or accelerated (a lockstep "
+              "run cannot lose its plant: the autopilot answers each of its ticks)", file=sys.stderr)
+        return 2
     options = EmulatorOptions(
         mode=args.mode, speed=args.speed, mavlink_url=args.mavlink, bus=args.bus, can_profile=args.can_profile,
         out_dir=args.out, orders=args.orders, lockstep_timeout_s=args.lockstep_timeout,
@@ -105,7 +115,8 @@ def main(argv=None) -> int:
         engine_address=ENGINE_ADDRESS if args.engine_address is None else args.engine_address,
         can_rates=dict(args.can_rate),
         profile_costs=args.profile_costs, fault_crash_at_s=args.fault_crash_at,
-        spin_polls=args.spin_polls, rehearse_s=rehearsal_lead(args), wait_peer=not args.no_wait_peer, **ms_option("rt_spin_s", args.rt_spin_ms))
+        spin_polls=args.spin_polls, rehearse_s=rehearsal_lead(args), wait_peer=not args.no_wait_peer, checkpoint=args.checkpoint or args.resume, resume=args.resume,
+        **ms_option("rt_spin_s", args.rt_spin_ms))
     cpu_limit = apply_realtime_tuning("plant-emulator", args)
     emulator = None
     signal.signal(signal.SIGTERM, _on_signal)

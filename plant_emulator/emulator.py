@@ -48,13 +48,29 @@ reported them (NAV_CONTROLLER_OUTPUT, MISSION_CURRENT). It logs every CAN frame 
 `plant_stats.json`. The run ends when the autopilot reports the mission complete
 (MISSION_CURRENT.mission_state = COMPLETE) or at the scenario's duration.
 
+Resuming (realtime/accelerated; the bench's `kill_plant` fault): with ``--checkpoint`` the plant
+flushes can.log, mavlink.tlog and states.csv once per simulated second, after a log flush, and then
+writes ``plant_checkpoint.json`` (the plant state, its counters, the logs' lengths, the wall
+time), so the three logs and the counters agree at every checkpoint. ``--resume`` starts from the
+checkpoint of the run in ``--out``: the logs are cut back to the checkpoint's lengths (what a killed
+plant sent after its last checkpoint went on the wire but is not logged: at most a second's frames)
+and appended to; the counters go on
+from the checkpoint's; the ship is carried over the outage (the wall time since the checkpoint,
+times the speed) with the rudder held at its angle and the shaft at its speed, as gear whose
+controller is dead holds them, one states.csv row per control tick; the run then goes on from that
+instant, without waiting for the autopilot's HEARTBEAT (it hears the plant's CAN frames and answers).
+The sensor models start afresh (their noise from the seed). A ``RESUMED <t checkpoint> <t resumed>``
+line says so before ``RUNNING``.
+
 Stdout lines for the bench: ``LISTENING``, ``RUNNING``, ``PROGRESS <t> <duration> <wp>``, ``DONE``.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
+import os
 import pathlib
 import select
 import sys
@@ -74,7 +90,7 @@ from hil.wire.node import (AUTOPILOT_ADDRESS, ENGINE_ADDRESS, PLANT_ADDRESS, PLA
                            WireNode, device_name, pgn_schedule)
 from hil.wire.process import PhaseTimer, spin_polls_for
 from hil.wire.logs import CandumpWriter, TlogWriter
-from hil.wire.records import write_states_csv
+from hil.wire.records import append_states_csv, read_states_csv, write_states_csv
 from hil.wire.scenario import Scenario
 
 from plant_emulator.model import PlantState
@@ -89,6 +105,8 @@ _RT_SPIN_BEFORE_TICK_S = 0.002
 # after its instant is counted late (`late_ticks`): the period the autopilot sees is then off by more
 # than a tenth. A late tick is reported, never fatal: the plant carries on from where it is.
 LATE_TICK_FRACTION = 0.1
+CHECKPOINT = "plant_checkpoint.json"  # --checkpoint / --resume (module doc)
+CHECKPOINT_EVERY_S = 1.0  # simulated seconds between checkpoints (each costs a few file writes)
 
 
 @dataclass
@@ -151,6 +169,8 @@ class EmulatorOptions:
     rt_spin_s: float = 0.003      # realtime: poll without sleeping this long after a tick, for its answer
     rehearse_s: float | None = 0.002  # realtime: rehearse this long before each instant; None = never
     wait_peer: bool = True        # wait for the autopilot's HEARTBEAT; False: a device under test that may speak only CAN
+    checkpoint: bool = False      # realtime/accelerated: logs flushed and plant_checkpoint.json written every step
+    resume: bool = False          # continue a killed plant's run from its checkpoint (module doc, "Resuming")
 
 
 class PlantEmulator:
@@ -202,6 +222,10 @@ class PlantEmulator:
         self._last_gnss = ((0.0, 0.0), {"vn_mps": 0.0, "ve_mps": 0.0})
         self.ticks_done = 0
         self.rows: list[dict] = []
+        self._rows_logged = 0  # --checkpoint: the rows already appended to states.csv
+        self._states_file = None
+        self._first_step = 0  # --resume: the step the run goes on from
+        self._next_checkpoint_t = 0.0
         # realtime rehearsal (module doc): the last answer's frames and packet
         self._answer_frames: dict = {}
         self._answer_packet: bytes | None = None
@@ -225,15 +249,78 @@ class PlantEmulator:
         node.on_sent = lambda frame: self._log.append((frame, self._now()))
         self.node, self.profile, self.bus, self.mav = node, node.profile, node.bus, node.link
         kind, _, arg = self.opt.bus.partition(":")
+        checkpoint = self._load_checkpoint(out) if self.opt.resume else None
         # candump's interface column: the SocketCAN interface, else a fixed name (never the run's port)
-        self.can_log = CandumpWriter(out / "can.log", channel=(arg or "vcan0") if kind == "socketcan" else "can0")
-        self.tlog = TlogWriter(out / "mavlink.tlog")
+        self.can_log = CandumpWriter(out / "can.log", channel=(arg or "vcan0") if kind == "socketcan" else "can0",
+                                     append=checkpoint is not None)
+        self.tlog = TlogWriter(out / "mavlink.tlog", append=checkpoint is not None)
+        if self.opt.checkpoint:
+            self._states_file = open(out / "states.csv", "a" if checkpoint is not None else "w", newline="")
+            if checkpoint is None:
+                append_states_csv(self._states_file, [], header=True)
         kernel_receive_wall(self.mav.conn.port)  # turns the kernel's receive stamps on
         node.start()
 
     def close(self) -> None:
-        self.node.close(*(log.close for log in (getattr(self, "can_log", None), getattr(self, "tlog", None))
-                          if log is not None))
+        self.node.close(*(log.close for log in (getattr(self, "can_log", None), getattr(self, "tlog", None),
+                                                self._states_file) if log is not None))
+
+    # ------------------------------------------------------------------ checkpoint and resume
+    def _load_checkpoint(self, out: pathlib.Path) -> dict:
+        """--resume: the killed run's checkpoint; its logs cut back to the checkpoint's lengths, its
+        recorded rows, counters and last orders taken over, the plant state set (module doc)."""
+        path = out / CHECKPOINT
+        try:
+            ck = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            raise UserError(f"plant-emulator: --resume needs {path} from a run with --checkpoint ({exc})") from None
+        for name, key in (("can.log", "can_log_bytes"), ("mavlink.tlog", "tlog_bytes"), ("states.csv", "states_bytes")):
+            with open(out / name, "r+b") as f:
+                f.truncate(int(ck[key]))
+        self.rows = read_states_csv(out / "states.csv")
+        self._rows_logged = len(self.rows)
+        self.sim.state = PlantState(**ck["state"])
+        self.stats.update(ck["stats"])
+        self.wire_faults.injected.update(ck.get("injected", {}))
+        self.alerts = list(ck.get("alerts", []))
+        self.xte_m, self.wp_index, self.ticks_done = ck["xte_m"], ck["wp_index"], ck["ticks_done"]
+        self.stats["resumed"] = self.stats.get("resumed", 0) + 1
+        self._checkpoint = ck
+        return ck
+
+    def write_checkpoint(self) -> None:
+        """After a flush of the logs: the plant as it is now and the logs' lengths (module doc)."""
+        out = pathlib.Path(self.opt.out_dir)
+        self.can_log.flush()
+        self.tlog.flush()
+        append_states_csv(self._states_file, self.rows[self._rows_logged:])
+        self._rows_logged = len(self.rows)
+        st = self.sim.state
+        ck = {"wall": time.time(), "t": st.t, "state": dataclasses.asdict(st), "xte_m": self.xte_m,
+              "wp_index": self.wp_index, "ticks_done": self.ticks_done, "stats": dict(self.stats),
+              "injected": dict(self.wire_faults.injected), "alerts": self.alerts,
+              "can_log_bytes": (out / "can.log").stat().st_size, "tlog_bytes": (out / "mavlink.tlog").stat().st_size,
+              "states_bytes": self._states_file.tell()}
+        tmp = out / (CHECKPOINT + ".tmp")
+        tmp.write_text(json.dumps(ck))
+        os.replace(tmp, out / CHECKPOINT)
+
+    def _carry_over_outage(self) -> float:
+        """--resume: the ship from the checkpoint to now (wall time since it x speed), gear and shaft
+        held; one row per control tick. Returns the simulated time the run goes on from."""
+        ck = self._checkpoint
+        sim = self.sim
+        t_resume = ck["t"] + max(0.0, time.time() - ck["wall"]) * self.clock.speed
+        step = round(sim.state.t / self.dt)
+        self.rudder_order, self.rpm_order = sim.state.delta, sim.state.n * 60.0
+        while sim.state.t < t_resume - 1e-9:
+            if step % self.steps_per_tick == 0 and (not self.rows or sim.state.t > self.rows[-1]["t_s"] + 1e-6):
+                self.record(sim.state)
+            sim.step(self.rudder_order, self.rpm_order / 60.0)
+            step += 1
+        self._first_step = step
+        print(f"RESUMED {ck['t']:.3f} {sim.state.t:.3f}", flush=True)
+        return sim.state.t
 
     # ------------------------------------------------------------------ wire out
     def _now(self) -> float:
@@ -268,6 +355,9 @@ class PlantEmulator:
             else:
                 self.tlog.write(item, time_usec=mav.time_to_usec(t))
         self._log.clear()
+        if self._states_file is not None and self.sim.state.t >= self._next_checkpoint_t - 1e-9:
+            self.write_checkpoint()
+            self._next_checkpoint_t = self.sim.state.t + CHECKPOINT_EVERY_S
         self.costs.lap("log")
 
     def encode_tick(self, readings, t: float) -> tuple[list, list, list]:
@@ -445,19 +535,25 @@ class PlantEmulator:
         opt, clock, sim = self.opt, self.clock, self.sim
         duration = self.scenario.duration_s
         print("LISTENING", flush=True)
-        if opt.wait_peer:
+        if opt.resume:
+            from hil.wire.clock import PacedClock
+
+            t0 = self._carry_over_outage()
+            self.clock = clock = PacedClock(self.clock.speed, t0=t0)
+        elif opt.wait_peer:
             self.wait_peer()
         print("RUNNING", flush=True)
         clock.start()
-        self.ticks_done = 0
-        next_progress = 0.0
-        step = 0
+        if not opt.resume:
+            self.ticks_done = 0
+        step = first_step = self._first_step
+        next_progress = sim.state.t
         self.costs.start()
         if not clock.lockstep:
             self.gc.start()
         prepared = None  # realtime: (step, readings, encoded tick) made ready before its instant
         while True:
-            if not clock.lockstep and step > 0:
+            if not clock.lockstep and step > first_step:
                 # realtime: the step from the last instant is integrated as soon as the answer to that
                 # tick is in (so it acts over the step, as in lockstep), else just before the next
                 # instant with the orders then in force; the next tick's readings are then sampled and

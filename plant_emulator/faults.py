@@ -34,8 +34,10 @@ The wire faults (`can_loss` probability, `can_delay` delay_ms, `can_duplicate` p
 `can_corrupt` probability, `bus_flood` frames_per_s, `mavlink_loss` probability, `mavlink_delay`
 delay_ms) are parsed and validated here and done by `plant_emulator.wire_faults` on what the plant
 sends; a `FaultSet` leaves them alone, and the in-process loop refuses them
-(`plant_emulator.scenario_plant.faults_of`). The process faults (`kill_plant`, `kill_autopilot`) are
-named so a scenario that asks for one is told they are not built yet, instead of an unknown kind.
+(`plant_emulator.scenario_plant.faults_of`). The process faults (`kill_plant`, `kill_autopilot`, with
+`restart_after_s`) are parsed here and done by the two-process bench (`hil.bench.runner`: SIGKILL at
+start_s, the same program started again restart_after_s later); lockstep and the in-process loop
+refuse them.
 """
 
 from __future__ import annotations
@@ -60,13 +62,14 @@ WIRE_KINDS = {"can_loss": {"probability": float}, "can_delay": {"delay_ms": floa
               "can_duplicate": {"probability": float}, "can_corrupt": {"probability": float},
               "bus_flood": {"frames_per_s": float}, "mavlink_loss": {"probability": float},
               "mavlink_delay": {"delay_ms": float}}
-KINDS = {**SENSOR_KINDS, **GEAR_KINDS, **WIRE_KINDS}
-NOT_BUILT = ("kill_plant", "kill_autopilot")
+# the process kinds: done by the two-process bench (`hil.bench.runner`), realtime and accelerated only
+PROCESS_KINDS = {"kill_plant": {"restart_after_s": float}, "kill_autopilot": {"restart_after_s": float}}
+KINDS = {**SENSOR_KINDS, **GEAR_KINDS, **WIRE_KINDS, **PROCESS_KINDS}
 REQUIRED = {"can_loss": ("probability",), "can_delay": ("delay_ms",), "can_corrupt": ("probability",),
             "bus_flood": ("frames_per_s",), "mavlink_loss": ("probability",), "mavlink_delay": ("delay_ms",),
             "sensor_outage": ("sensor",), "heading_bias": ("value",), "heading_drift": ("rate_per_s",),
             "gnss_jump": ("value",), "gnss_noise_burst": ("value",), "rudder_feedback_bias": ("value",),
-            "rpm_limited": ("value",)}
+            "rpm_limited": ("value",), "kill_plant": ("restart_after_s",), "kill_autopilot": ("restart_after_s",)}
 SENSORS = ("gnss", "heading", "rudder", "shaft")
 
 
@@ -84,8 +87,12 @@ class Fault:
         return self.start_s <= t and (self.end_s is None or t < self.end_s)
 
     def as_record(self) -> dict:
-        """The fault as the run's records list it (faults.csv, metrics.json ``faults``)."""
-        return {"kind": self.kind, "start_s": self.start_s, "end_s": self.end_s, **self.params}
+        """The fault as the run's records list it (faults.csv, metrics.json ``faults``); a process
+        fault's window ends restart_after_s after its start (the bench records when it really did)."""
+        end = self.end_s
+        if self.kind in PROCESS_KINDS:
+            end = self.start_s + self.params["restart_after_s"]
+        return {"kind": self.kind, "start_s": self.start_s, "end_s": end, **self.params}
 
 
 def parse_faults(entries, source="scenario") -> tuple[Fault, ...]:
@@ -101,9 +108,6 @@ def parse_faults(entries, source="scenario") -> tuple[Fault, ...]:
         if not isinstance(entry, dict):
             raise ConfigError(source, where, "expected a table")
         kind = entry.get("kind")
-        if kind in NOT_BUILT:
-            raise ConfigError(source, f"{where}.kind", f"{kind!r} (a process fault) is not available yet; "
-                              f"the plant's faults are {', '.join(KINDS)}")
         if kind not in KINDS:
             raise ConfigError(source, f"{where}.kind", f"expected one of {', '.join(KINDS)}, got {kind!r}")
         allowed = {"kind", "start_s", "end_s", *KINDS[kind]}
@@ -113,6 +117,9 @@ def parse_faults(entries, source="scenario") -> tuple[Fault, ...]:
                               f"{', '.join(sorted(allowed - {'kind'})) or 'start_s, end_s'})")
         start = _number(entry.get("start_s"), source, f"{where}.start_s", minimum=0.0)
         end = entry.get("end_s")
+        if kind in PROCESS_KINDS and end is not None:
+            raise ConfigError(source, f"{where}.end_s", f"not a field of {kind}: its window ends when the "
+                              "program is back, restart_after_s after start_s")
         if end is not None:
             end = _number(end, source, f"{where}.end_s", minimum=0.0)
             if not end > start:
@@ -137,6 +144,9 @@ def parse_faults(entries, source="scenario") -> tuple[Fault, ...]:
             raise ConfigError(source, f"{where}.direction", f"expected starboard or port, got {params['direction']!r}")
         if kind in ("gnss_noise_burst", "rpm_limited") and params["value"] < 0:
             raise ConfigError(source, f"{where}.value", f"expected >= 0, got {params['value']}")
+        if kind in PROCESS_KINDS and not params["restart_after_s"] > 0:
+            raise ConfigError(source, f"{where}.restart_after_s", f"expected a positive number of seconds, "
+                              f"got {params['restart_after_s']}")
         if kind in WIRE_KINDS:
             from plant_emulator.wire_faults import check_fields
 

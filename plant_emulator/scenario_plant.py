@@ -33,7 +33,7 @@ from hil.wire.geodesy import GeoOrigin, to_geodetic
 from hil.wire.scenario import Scenario
 
 from plant_emulator.environment import Environment
-from plant_emulator.faults import WIRE_KINDS, FaultSet, parse_faults
+from plant_emulator.faults import PROCESS_KINDS, WIRE_KINDS, FaultSet, parse_faults
 from plant_emulator.model import PlantState
 from plant_emulator.propulsion import self_propulsion_rps
 from plant_emulator.sensors import SensorSuite, Truth, sensor_config
@@ -83,8 +83,18 @@ def initial_state_of(scenario: Scenario, ship: Ship) -> PlantState:
 def faults_of(scenario: Scenario, mode: str | None = None) -> FaultSet:
     """The scenario's `[[faults]]`, validated (ConfigError naming ``faults[i].field``), seeded from
     `[sensors] seed`. `mode` None is the in-process loop, which refuses the wire kinds (it has no
-    wire). In lockstep a heading outage is refused, as in `[sensors]`: the heading is the tick marker."""
+    wire). In lockstep a heading outage is refused, as in `[sensors]`: the heading is the tick marker.
+    The process kinds (`kill_plant`, `kill_autopilot`) are refused but in realtime and accelerated."""
     faults = parse_faults(scenario.faults, scenario.path)
+    for f in faults:
+        if f.kind in PROCESS_KINDS and mode not in ("realtime", "accelerated"):
+            from hil.wire.errors import ConfigError
+
+            raise ConfigError(scenario.path, f"faults[{f.index}].kind",
+                              f"{f.kind!r} kills a program of the two-process bench, which runs on a clock: "
+                              + ("lockstep would wait for the killed program's answer at every tick"
+                                 if mode == "lockstep" else "the in-process loop has no process to kill")
+                              + "; run it realtime or accelerated")
     if mode is None:
         for f in faults:
             if f.kind in WIRE_KINDS:

@@ -109,7 +109,10 @@ def test_propulsion_faults():
 
 @pytest.mark.parametrize("entry, field, words", [
     ({"kind": "jam", "start_s": 1.0}, r"faults\[0\]\.kind", "expected one of"),
-    ({"kind": "kill_plant", "start_s": 1.0}, r"faults\[0\]\.kind", "not available yet"),
+    ({"kind": "kill_plant", "start_s": 1.0}, r"faults\[0\]\.restart_after_s", "required"),
+    ({"kind": "kill_autopilot", "start_s": 1.0, "restart_after_s": 5.0, "end_s": 9.0}, r"faults\[0\]\.end_s",
+     "not a field"),
+    ({"kind": "kill_plant", "start_s": 1.0, "restart_after_s": 0.0}, r"faults\[0\]\.restart_after_s", "positive"),
     ({"kind": "can_loss", "start_s": 1.0}, r"faults\[0\]\.probability", "required"),
     ({"kind": "can_loss", "start_s": 1.0, "probability": 1.5}, r"faults\[0\]\.probability", "0 to 1"),
     ({"kind": "bus_flood", "start_s": 1.0, "frames_per_s": 0}, r"faults\[0\]\.frames_per_s", "> 0"),

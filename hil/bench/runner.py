@@ -203,8 +203,10 @@ class Child:
     _cond: threading.Condition = field(default_factory=threading.Condition)
     _reader: threading.Thread | None = None
 
-    def start(self) -> None:
-        self._stderr = open(self.stderr_path, "wb")
+    def start(self, append: bool = False) -> None:
+        """Start the program; `append`: its stderr goes on after an earlier run's (a restart)."""
+        self.lines = []
+        self._stderr = open(self.stderr_path, "ab" if append else "wb")
         self.proc = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                      stderr=self._stderr, env=self.env, start_new_session=True)
         self._reader = threading.Thread(target=self._read, name=f"{self.name}-stdout", daemon=True)
@@ -256,6 +258,18 @@ class Child:
         rc = self.proc.poll()
         how = f"was killed by signal {-rc}" if rc is not None and rc < 0 else f"exited with status {rc}"
         return UserError(f"{self.name} {how} {when}; end of its stderr ({self.stderr_path}):\n{self.stderr_tail()}")
+
+    def kill(self) -> None:
+        """SIGKILL, as a crash: no handler runs, nothing is flushed or said; wait for the exit."""
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(timeout=STOP_TIMEOUT_S)
+        if self._reader is not None:
+            self._reader.join(timeout=1.0)
+        try:
+            self._stderr.close()
+        except Exception:
+            pass
 
     def stop(self, timeout: float = STOP_TIMEOUT_S, signum: int = signal.SIGTERM) -> int | None:
         """`signum` (SIGTERM: the run finished; SIGINT: it was interrupted or failed), wait, then
@@ -343,11 +357,64 @@ def run_info(scenario, ship, mode: str):
 
 def _clean_outputs(out: pathlib.Path) -> None:
     for name in ("faults.csv", "states.csv", "can.log", "mavlink.tlog", "metrics.json", "plant_stats.json", "autopilot_stats.json",
-                 "autopilot.csv", "report.md", "track.png", "timeseries.png", "states_from_logs.csv"):
+                 "autopilot.csv", "report.md", "track.png", "timeseries.png", "states_from_logs.csv",
+                 "plant_checkpoint.json", "plant_checkpoint.json.tmp"):
         try:
             (out / name).unlink()
         except FileNotFoundError:
             pass
+    for path in out.glob("autopilot.killed-*.csv"):
+        path.unlink()
+
+
+class ProcessFaults:
+    """The process faults of a run (`kill_plant`, `kill_autopilot`; docs/faults.md), done by the bench:
+    at the first PROGRESS of the plant at or after a fault's start_s the program is killed with
+    SIGKILL (a crash: no handler, no final order, nothing flushed), and restart_after_s of simulated
+    time later (wall: / speed) started again with the same arguments (the plant with ``--resume``
+    added: it goes on from its checkpoint, appending to the logs; the autopilot's autopilot.csv of
+    the killed run is kept as autopilot.killed-N.csv). `records` are the faults' windows as they
+    happened: killed_at_s (the plant's time of the kill: its last checkpoint for the plant), back_at_s
+    (the plant resumed, or the plant's time when the new autopilot said READY)."""
+
+    def __init__(self, faults, speed: float):
+        self.pending = sorted(faults, key=lambda f: f.start_s)
+        self.speed = speed
+        self.outage = None  # (fault, wall time of the restart, record)
+        self.records: dict[int, dict] = {}
+        self.killed = 0
+
+    def due(self, t_plant: float):
+        """The fault to do now (killing), or None."""
+        if self.outage is None and self.pending and t_plant >= self.pending[0].start_s - 1e-9:
+            return self.pending.pop(0)
+        return None
+
+    def kill(self, fault, child: "Child", t_plant: float) -> None:
+        child.kill()
+        record = {"killed_at_s": round(t_plant, 3)}
+        self.records[fault.index] = record
+        self.outage = (fault, time.monotonic() + fault.params["restart_after_s"] / self.speed, record)
+
+    def restart_due(self):
+        if self.outage is not None and time.monotonic() >= self.outage[1]:
+            outage, self.outage = self.outage, None
+            return outage
+        return None
+
+    def gone(self, name: str) -> bool:
+        """Whether `name` (plant-emulator or autopilot) is down by a fault now."""
+        return self.outage is not None and self.outage[0].kind == ("kill_plant" if name == "plant-emulator"
+                                                                   else "kill_autopilot")
+
+    def apply_to(self, records: list) -> None:
+        """The run's fault records (metrics.json ``faults``) with the windows as they happened."""
+        kills = [f for f in records if f.get("kind") in ("kill_plant", "kill_autopilot")]
+        for record, index in zip(kills, sorted(self.records)):
+            done = self.records[index]
+            record.update(done)
+            if "back_at_s" in done:
+                record["end_s"] = done["back_at_s"]
 
 
 def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float = 1.0, out_dir="out/run",
@@ -386,7 +453,10 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
     ship = load_scenario_ship(scenario)
     config = autopilot_config_from_scenario(scenario, ship)
     sensor_config(scenario.sensors, scenario.dt_s, scenario.control_period_s, scenario.path, mode=mode)
-    faults_of(scenario, mode=mode)  # a bad [[faults]] entry fails here, naming it
+    from plant_emulator.faults import PROCESS_KINDS
+
+    fault_set = faults_of(scenario, mode=mode)  # a bad [[faults]] entry fails here, naming it
+    kills = ProcessFaults([f for f in fault_set.faults if f.kind in PROCESS_KINDS], speed)
 
     # pre-flight: MAVLink port and bus, before any child starts
     if wire.mavlink_port:
@@ -421,12 +491,15 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
     extra = {k: list(v) for k, v in (child_args or {}).items()}
     for name in ("plant-emulator", "autopilot"):
         extra.setdefault(name, [])[:0] = realtime_tuning_flags(wire, mode)
+    if kills.pending:
+        extra["plant-emulator"].append("--checkpoint")  # so a killed plant can go on (--resume)
+    progress_every = 1.0 if kills.pending else max(1.0, scenario.duration_s / 200)
     env = child_env()
     plant = Child("plant-emulator", _python_module("plant_emulator") + [
         str(scenario_path), "--mode", mode, "--speed", repr(float(speed)), "--mavlink", f"udpin:127.0.0.1:{port}",
         "--bus", bus, "--can-profile", profile, "--orders", wire.orders, "--out", str(out), "--lockstep-timeout", repr(wire.lockstep_timeout_s),
         "--duration", repr(float(scenario.duration_s)),
-        "--progress-every", repr(max(1.0, scenario.duration_s / 200))] + list(extra.get("plant-emulator", [])),
+        "--progress-every", repr(progress_every)] + list(extra.get("plant-emulator", [])),
         out / "plant-emulator.stderr", env=env)
     autopilot = Child("autopilot", _python_module("autopilot") + [
         "--config", str(out / "autopilot.toml"), "--mode", mode, "--speed", repr(float(speed)),
@@ -440,6 +513,7 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
         # the lockstep bound (no slower than 5x real time) holds, not the speed's
         lockstep_s = sim * 0.2 + 60
         timeout_s = START_TIMEOUT_S * 2 + (max(sim / speed * 1.5 + 30, lockstep_s) if mode != "lockstep" else lockstep_s)
+        timeout_s += sum(START_TIMEOUT_S + f.params["restart_after_s"] / speed for f in kills.pending)
     bar = Progress(progress, scenario.duration_s, f"{scenario.name} ({mode})")
     children = [plant, autopilot]
     steal_before = steal_seconds() if mode != "lockstep" else None
@@ -456,6 +530,7 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
         stage("first_tick")
         deadline = time.monotonic() + timeout_s
         seen = 0
+        t_plant = 0.0
         while True:
             with plant._cond:
                 plant._cond.wait(timeout=0.1)
@@ -464,15 +539,38 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
             for line in new:
                 if line.startswith("PROGRESS"):
                     parts = line.split()
-                    bar.update(float(parts[1]), f"WP{parts[3]}")
+                    t_plant = float(parts[1])
+                    bar.update(t_plant, f"WP{parts[3]}")
             if any(line == "DONE" for line in new):
                 stage("done")
                 break
-            if not plant.alive():
+            fault = kills.due(t_plant)
+            if fault is not None:
+                kills.kill(fault, plant if fault.kind == "kill_plant" else autopilot, t_plant)
+            back = kills.restart_due()
+            if back is not None:
+                fault, _wall, record = back
+                if fault.kind == "kill_plant":
+                    plant.argv = [a for a in plant.argv if a != "--resume"] + ["--resume"]
+                    plant.start(append=True)
+                    resumed = plant.wait_line("RESUMED", START_TIMEOUT_S, others=(autopilot,)).split()
+                    record.update(killed_at_s=float(resumed[1]), back_at_s=float(resumed[2]))
+                    plant.wait_line("RUNNING", START_TIMEOUT_S, others=(autopilot,))
+                    seen = 0
+                else:
+                    kills.killed += 1
+                    log = out / "autopilot.csv"
+                    if log.exists():
+                        log.rename(out / f"autopilot.killed-{kills.killed}.csv")
+                    autopilot.start(append=True)
+                    autopilot.wait_line("READY", START_TIMEOUT_S, others=(plant,))
+                    record["back_at_s"] = round(t_plant, 3)
+                children[:] = [plant, autopilot]
+            if not plant.alive() and not kills.gone("plant-emulator"):
                 if plant.proc.returncode == 0:
                     break
                 raise plant.died_error("during the run")
-            if not autopilot.alive():
+            if not autopilot.alive() and not kills.gone("autopilot"):
                 raise autopilot.died_error("during the run")
             if time.monotonic() > deadline:
                 raise UserError(f"the run did not finish within {timeout_s:.0f} s of wall time; "
@@ -508,6 +606,7 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
         info.extra["host_steal_ms"] = host_steal_ms
         write_manifest(out, info)  # so `hil report DIR` finds it
     metrics.update(run_figures(mode, speed, stats, host_steal_ms))
+    kills.apply_to(metrics.get("faults") or [])
     write_metrics_json(out / "metrics.json", metrics)
     write_faults_csv(out / "faults.csv", metrics.get("faults") or [])
     if report:

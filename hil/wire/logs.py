@@ -48,12 +48,13 @@ class _StripDirection(io.TextIOBase):
 
 class CandumpWriter:
     """candump-format CAN log. `write(msg, timestamp=None)` logs one frame (timestamp in s, default
-    the message's own); `plain=True` omits the direction flag. Use as a context manager or `close()`."""
+    the message's own); `plain=True` omits the direction flag; `append=True` adds to an existing log
+    (a restarted plant's). Use as a context manager or `close()`."""
 
-    def __init__(self, path: str | Path, plain: bool = False, channel: str = "can0"):
+    def __init__(self, path: str | Path, plain: bool = False, channel: str = "can0", append: bool = False):
         self.path = Path(path)
         self.plain = plain
-        self._file = open(self.path, "w", encoding="ascii", newline="\n")
+        self._file = open(self.path, "a" if append else "w", encoding="ascii", newline="\n")
         target = _StripDirection(self._file) if plain else self._file
         self._writer = can.CanutilsLogWriter(target, channel=channel)
         self.count = 0
@@ -75,6 +76,9 @@ class CandumpWriter:
 
     def __call__(self, msg: can.Message) -> None:  # usable as a python-can Listener callback
         self.write(msg)
+
+    def flush(self) -> None:
+        self._file.flush()
 
     def close(self) -> None:
         if not self._file.closed:
@@ -117,11 +121,12 @@ _STAMP = struct.Struct(">Q")  # a tlog entry's time stamp, microseconds
 class TlogWriter:
     """MAVLink telemetry log. `write(msg_or_packet, time_usec=None)`: a pymavlink message that was
     sent or received (it carries its packed bytes) or raw packet bytes; the timestamp defaults to the
-    wall clock (what mavlogdump prints); lockstep runs pass the simulated time."""
+    wall clock (what mavlogdump prints); lockstep runs pass the simulated time. `append=True` adds to
+    an existing log (a restarted plant's)."""
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, append: bool = False):
         self.path = Path(path)
-        self._file = open(self.path, "wb")
+        self._file = open(self.path, "ab" if append else "wb")
         self.count = 0
 
     def write(self, msg_or_packet, time_usec: int | None = None) -> None:

@@ -20,6 +20,18 @@ OPTIONAL_COLUMNS = ("wave_heading_deg", "wave_sway_m")
 _FORMATS = {"t_s": "{:.3f}", "lat_deg": "{:.9f}", "lon_deg": "{:.9f}", "wp_index": "{:d}"}
 
 
+def state_fields(row) -> list[str]:
+    """One states.csv row (a mapping with at least STATE_COLUMNS) as its printed fields."""
+    out = []
+    for col in STATE_COLUMNS:
+        value = row.get(col, 0.0) if col in OPTIONAL_COLUMNS else row[col]
+        if col == "wp_index":
+            out.append(str(int(value)))
+        else:
+            out.append(_FORMATS.get(col, "{:.10g}").format(float(value)))
+    return out
+
+
 def write_states_csv(path, rows) -> None:
     """Write rows (mappings with at least STATE_COLUMNS) to `path` with a header line."""
     path = pathlib.Path(path)
@@ -28,14 +40,18 @@ def write_states_csv(path, rows) -> None:
         w = csv.writer(f)
         w.writerow(STATE_COLUMNS)
         for row in rows:
-            out = []
-            for col in STATE_COLUMNS:
-                value = row.get(col, 0.0) if col in OPTIONAL_COLUMNS else row[col]
-                if col == "wp_index":
-                    out.append(str(int(value)))
-                else:
-                    out.append(_FORMATS.get(col, "{:.10g}").format(float(value)))
-            w.writerow(out)
+            w.writerow(state_fields(row))
+
+
+def append_states_csv(f, rows, header: bool = False) -> None:
+    """Rows added to an open states.csv (`header`: the header line first), flushed: the record a
+    killed process leaves behind."""
+    w = csv.writer(f)
+    if header:
+        w.writerow(STATE_COLUMNS)
+    for row in rows:
+        w.writerow(state_fields(row))
+    f.flush()
 
 
 def read_states_csv(path) -> list[dict]:
