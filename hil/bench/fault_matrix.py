@@ -427,7 +427,8 @@ def evaluate(row: Row, out: pathlib.Path, metrics: dict, route, period_s: float,
             res.alert_after_s = float(first["t_s"]) - onset
             if row.alert_limit_s is not None and res.alert_after_s > row.alert_limit_s + 1e-6:
                 reasons.append(f"{row.expect_alert} after {res.alert_after_s:.1f} s (limit {row.alert_limit_s:g} s)")
-    modes = [(tm, m) for tm, m in mode_timeline(out, offset) if tm >= onset - 1e-6]
+    # the modes from onset to the end of the record (after it the autopilot loses the plant that ended)
+    modes = [(tm, m) for tm, m in mode_timeline(out, offset) if onset - 1e-6 <= tm <= t[-1] + 1e-6]
     if row.safe_state == "any":
         res.safe_state_reached = True
     elif row.safe_state == "track":

@@ -264,6 +264,10 @@ class Child:
         if self.proc is not None and self.proc.poll() is None:
             self.proc.kill()
             self.proc.wait(timeout=STOP_TIMEOUT_S)
+        self._release()
+
+    def _release(self) -> None:
+        """After the exit: the stdout reader joined, the stderr file closed."""
         if self._reader is not None:
             self._reader.join(timeout=1.0)
         try:
@@ -286,12 +290,7 @@ class Child:
                     self.proc.wait(timeout=timeout)
                 except subprocess.TimeoutExpired:
                     pass
-        if self._reader is not None:
-            self._reader.join(timeout=1.0)
-        try:
-            self._stderr.close()
-        except Exception:
-            pass
+        self._release()
         return self.proc.poll()
 
 
@@ -491,7 +490,7 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
     extra = {k: list(v) for k, v in (child_args or {}).items()}
     for name in ("plant-emulator", "autopilot"):
         extra.setdefault(name, [])[:0] = realtime_tuning_flags(wire, mode)
-    if kills.pending:
+    if any(f.kind == "kill_plant" for f in kills.pending):
         extra["plant-emulator"].append("--checkpoint")  # so a killed plant can go on (--resume)
     progress_every = 1.0 if kills.pending else max(1.0, scenario.duration_s / 200)
     env = child_env()
@@ -563,8 +562,15 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
                     if log.exists():
                         log.rename(out / f"autopilot.killed-{kills.killed}.csv")
                     autopilot.start(append=True)
-                    autopilot.wait_line("READY", START_TIMEOUT_S, others=(plant,))
-                    record["back_at_s"] = round(t_plant, 3)
+                    try:
+                        autopilot.wait_line("READY", START_TIMEOUT_S, others=(plant,))
+                    except UserError:
+                        if plant.alive() or plant.proc.returncode != 0:
+                            raise
+                        break  # the plant finished the run while the autopilot was starting again
+                    with plant._cond:  # the plant's time now: its last PROGRESS, read or not
+                        progress = [line for line in plant.lines if line.startswith("PROGRESS")]
+                    record["back_at_s"] = round(float(progress[-1].split()[1]) if progress else t_plant, 3)
                 children[:] = [plant, autopilot]
             if not plant.alive() and not kills.gone("plant-emulator"):
                 if plant.proc.returncode == 0:

@@ -2,23 +2,13 @@
 two-process run of the matrix's base scenario per row, each with its faults, judged against what the
 row expects; prints a summary and the table and writes DIR/faults.md and DIR/faults.json (the table's
 rows as JSON; --json prints it). The default matrix is faults/seed_matrix.toml, every fault kind on the
-seed route. The file format and the columns: docs/faults.md, "The fault matrix". Exit status 1 when
-a row fails.
+seed route. Rows run in parallel, one per core. The file format and the columns: docs/faults.md,
+"The fault matrix". Exit status 1 when a row fails.
 """
 
 import argparse
 import json
 import pathlib
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected at least 1, got {value}")
-    return value
 
 
 def add_parser(sub) -> None:
@@ -28,8 +18,6 @@ def add_parser(sub) -> None:
                    help="matrix TOML file (default: faults/seed_matrix.toml)")
     p.add_argument("--out", default=None, metavar="DIR", help="output directory (default out/faults/<name>)")
     p.add_argument("--json", action="store_true", help="print DIR/faults.json instead of the table")
-    p.add_argument("--workers", type=_positive_int, default=None, metavar="K",
-                   help="rows run at once (default: one per core)")
     p.set_defaults(func=faults_command)
 
 
@@ -38,7 +26,7 @@ def faults_command(args) -> int:
 
     matrix = load_matrix(args.matrix or DEFAULT_MATRIX)
     out = pathlib.Path(args.out) if args.out else pathlib.Path("out") / "faults" / matrix.name
-    results = run_matrix(matrix, out, workers=args.workers, progress=not args.json)
+    results = run_matrix(matrix, out, progress=not args.json)
     result = summary(matrix, results)
     if args.json:
         print(json.dumps(result, indent=2))
