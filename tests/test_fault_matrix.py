@@ -17,11 +17,11 @@ TINY = f"""
 [matrix]
 name = "tiny"
 scenario = "{SEED_ROUTE}"
-speed = 5.0
+speed = 10.0
 
 [[row]]
 id = "corrupt"
-duration_s = 120.0
+duration_s = 90.0
 route = false
 [[row.faults]]
 kind = "can_corrupt"
@@ -82,7 +82,7 @@ def test_corrupt_frames_never_reach_the_waypoint_switching(tiny):
     assert plant["injected"]["can_corrupt"] > 100
     assert pilot["plausibility"]["implausible_position"] > 0  # corrupted fixes came, and were refused
     metrics = json.loads((run / "metrics.json").read_text())
-    assert not plant["mission_complete"] and metrics["duration_s"] >= 119.0  # the route was not ended early
+    assert not plant["mission_complete"] and metrics["duration_s"] >= 89.0  # the route was not ended early
     from hil.wire.records import read_states_csv
 
     assert max(r["wp_index"] for r in read_states_csv(run / "states.csv")) == 1  # still on the first leg
@@ -133,7 +133,7 @@ def test_kill_autopilot_comes_back_in_its_start_mode(tiny):
     (('expect_alert = "heading_lost"', 'expect_alert = "heading_gone"'), r"row\[1\]\.expect_alert", "alert ids"),
     (("restart_after_s = 10.0\n\n[[row]]", "restart_after_s = 10.0\nend_s = 50.0\n\n[[row]]"),
      r"row\[1\]\.faults\[0\]\.end_s", "not a field"),
-    (("speed = 5.0", "speed = -1.0"), r"matrix\.speed", "positive"),
+    (("speed = 10.0", "speed = -1.0"), r"matrix\.speed", "positive"),
 ])
 def test_a_bad_matrix_is_refused_naming_the_field(tmp_path, change, key, words):
     from hil.bench.fault_matrix import load_matrix

@@ -24,9 +24,10 @@ route); the file format and the columns are in docs/faults.md ("The fault matrix
 
 What is measured, per row (`evaluate`), from the run directory alone:
 
-- alerts: metrics.json ``alerts`` (``{t_s, id, severity, state, text}``) when the run has them; else
-  the autopilot's STATUSTEXT as the plant recorded them (plant_stats.json) and the autopilot's own
-  record (autopilot_stats.json ``alerts``), the ids found from the texts of `autopilot.alarms`.
+- alerts: the autopilot's own record (autopilot_stats.json ``alerts``, ``{t_s, id, severity, state,
+  text}``, which metrics.json's ``alerts`` copy), taken from its clock to the plant's
+  (`autopilot_clock`); without it metrics.json's, else the STATUSTEXT the plant heard
+  (plant_stats.json), the ids found from the texts of `autopilot.alarms`.
   "Raised after onset" is the first raising of the expected id at or after the first fault's start;
 - the mode: the autopilot's HEARTBEAT custom mode in mavlink.tlog (`autopilot.vehicle`);
 - |XTE| during the faults' window and after it: the distance of the true position (states.csv) from
@@ -174,47 +175,70 @@ def _check_alert_id(path, key: str, alert_id: str | None) -> None:
     if alert_id is None:
         return
     known = alert_ids()
-    if known and alert_id not in known:
+    if alert_id not in known:
         raise ConfigError(path, key, f"expected one of the autopilot's alert ids ({', '.join(sorted(known))}), "
                           f"got {alert_id!r}")
 
 
+# the alert set of a track control system (IEC 62065, IMO MSC.74(69) Annex 2) a row may expect
+IEC_62065_IDS = frozenset(("position_lost", "heading_lost", "heading_monitor", "off_track", "off_heading",
+                           "course_difference", "steering_failure", "propulsion_failure", "low_speed",
+                           "wheel_over", "end_of_track", "plant_link_lost"))
+
+
 def alert_ids() -> set:
-    """Every alert id the autopilot can raise (`autopilot.alarms`, plus the navigation filter's)."""
+    """Every alert id a row may expect: the track control system's set and whatever else the
+    autopilot raises (`autopilot.alarms`, the navigation filter's included)."""
     from autopilot import alarms
 
     ids = {spec.id for spec in vars(alarms).values() if isinstance(spec, alarms.AlertSpec)}
-    return ids | set(getattr(alarms, "ALERTS", {}))
+    return ids | set(getattr(alarms, "ALERTS", {})) | IEC_62065_IDS
 
 
 # ---------------------------------------------------------------- what a run directory says
 
-def autopilot_clock_offset(out: pathlib.Path) -> float:
-    """The plant's time minus the autopilot's clock (s): the median, over the last answers in the
-    tlog, of the plant's receive time of a HIL_ACTUATOR_CONTROLS minus the tick time it carries. 0 in
-    lockstep (the autopilot's time is the plant's); in realtime and accelerated the autopilot runs its
-    own clock from its start, which a restart sets back to 0, so the last answers are the ones of the
-    autopilot whose records are read."""
+def autopilot_clock(out: pathlib.Path):
+    """A function taking a time on the autopilot's clock to the plant's. Lockstep: the identity (the
+    autopilot's time is the plant's). Realtime and accelerated: the autopilot runs its own clock
+    from its start (a restart sets it back to 0), while the plant's time falls behind the wall clock
+    when it runs late; so the offset is taken locally, from the answers (HIL_ACTUATOR_CONTROLS) in
+    the tlog just before the time asked for: the plant's receive time minus the tick time the
+    answer carries, the median of the last 20, over the autopilot run whose records are read (the
+    answers after the last time their stamps went back)."""
     from hil.wire.logs import read_tlog
 
     path = out / "mavlink.tlog"
-    diffs = []
+    pairs = []
     if path.exists():
-        diffs = [t - msg.time_usec * 1e-6 for t, msg in read_tlog(path) if msg.get_type() == "HIL_ACTUATOR_CONTROLS"]
-    return float(np.median(diffs[-200:])) if diffs else 0.0
+        pairs = [(msg.time_usec * 1e-6, t) for t, msg in read_tlog(path) if msg.get_type() == "HIL_ACTUATOR_CONTROLS"]
+    for k in range(len(pairs) - 1, 0, -1):
+        if pairs[k][0] < pairs[k - 1][0] - 1.0:
+            pairs = pairs[k:]
+            break
+    if not pairs:
+        return lambda t: t
+    stamps = np.array([p[0] for p in pairs])
+    diffs = np.array([p[1] - p[0] for p in pairs])
+
+    def to_plant(t: float) -> float:
+        k = int(np.searchsorted(stamps, t, side="right"))
+        window = diffs[max(0, k - 20):k] if k > 0 else diffs[:20]
+        return float(t + np.median(window))
+
+    return to_plant
 
 
-def run_alerts(out: pathlib.Path, offset: float | None = None) -> list[dict]:
+def run_alerts(out: pathlib.Path, clock=None) -> list[dict]:
     """The run's alert records ``{t_s, id, severity, state, text}`` in time order (module doc); the
-    autopilot's own record is taken to the plant's time by `autopilot_clock_offset`."""
+    autopilot's own record is taken to the plant's time by `clock` (default `autopilot_clock`)."""
+    pilot = _json(out / "autopilot_stats.json") or {}
+    own = [a for a in pilot.get("alerts", []) if isinstance(a, dict)]
+    if own:  # what metrics.json's alerts copy, on the autopilot's clock
+        clock = autopilot_clock(out) if clock is None else clock
+        return sorted(({**a, "t_s": clock(float(a["t_s"]))} for a in own), key=lambda a: a["t_s"])
     metrics = _json(out / "metrics.json") or {}
     if isinstance(metrics.get("alerts"), list) and metrics["alerts"]:
         return sorted(metrics["alerts"], key=lambda a: a.get("t_s", 0.0))
-    pilot = _json(out / "autopilot_stats.json") or {}
-    own = [a for a in pilot.get("alerts", []) if isinstance(a, dict)]
-    if own:
-        offset = autopilot_clock_offset(out) if offset is None else offset
-        return sorted(({**a, "t_s": float(a["t_s"]) + offset} for a in own), key=lambda a: a["t_s"])
     records = []
     by_text = _alert_texts()
     plant = _json(out / "plant_stats.json") or {}
@@ -244,10 +268,11 @@ def raised(record: dict) -> bool:
     return str(record.get("state", "")).startswith("active")
 
 
-def mode_timeline(out: pathlib.Path, offset: float = 0.0) -> list[tuple[float, str]]:
+def mode_timeline(out: pathlib.Path, clock=None) -> list[tuple[float, str]]:
     """(t, mode), in time order: every HEARTBEAT of the autopilot in the run's tlog (its custom mode)
     and every mode change in the autopilot's own record (autopilot_stats.json ``modes``, its clock
-    taken to the plant's by `offset`), which holds the changes nobody heard (the plant gone)."""
+    taken to the plant's by `clock`, default `autopilot_clock`), which holds the changes nobody heard
+    (the plant gone)."""
     from hil.wire.logs import read_tlog
     from hil.wire.node import AUTOPILOT_COMPONENT
 
@@ -262,7 +287,10 @@ def mode_timeline(out: pathlib.Path, offset: float = 0.0) -> list[tuple[float, s
                 if mode is not None:
                     out_modes.append((float(t), mode))
     pilot = _json(out / "autopilot_stats.json") or {}
-    out_modes += [(float(m["t_s"]) + offset, m["mode"]) for m in pilot.get("modes", []) if isinstance(m, dict)]
+    own = [m for m in pilot.get("modes", []) if isinstance(m, dict)]
+    if own:
+        clock = autopilot_clock(out) if clock is None else clock
+        out_modes += [(clock(float(m["t_s"])), m["mode"]) for m in own]
     return sorted(out_modes)
 
 
@@ -417,9 +445,9 @@ def evaluate(row: Row, out: pathlib.Path, metrics: dict, route, period_s: float,
     res.rms_xte_settled_m = float(rms) if isinstance(rms, (int, float)) and math.isfinite(rms) else None
     res.route_completed = bool(metrics.get("reached"))
     reasons = []
-    offset = autopilot_clock_offset(out)
+    clock = autopilot_clock(out)
     if row.expect_alert:
-        first = next((a for a in run_alerts(out, offset) if a.get("id") == row.expect_alert and raised(a)
+        first = next((a for a in run_alerts(out, clock) if a.get("id") == row.expect_alert and raised(a)
                       and float(a["t_s"]) >= onset - 1e-6), None)
         if first is None:
             reasons.append(f"{row.expect_alert} not raised")
@@ -428,7 +456,7 @@ def evaluate(row: Row, out: pathlib.Path, metrics: dict, route, period_s: float,
             if row.alert_limit_s is not None and res.alert_after_s > row.alert_limit_s + 1e-6:
                 reasons.append(f"{row.expect_alert} after {res.alert_after_s:.1f} s (limit {row.alert_limit_s:g} s)")
     # the modes from onset to the end of the record (after it the autopilot loses the plant that ended)
-    modes = [(tm, m) for tm, m in mode_timeline(out, offset) if onset - 1e-6 <= tm <= t[-1] + 1e-6]
+    modes = [(tm, m) for tm, m in mode_timeline(out, clock) if onset - 1e-6 <= tm <= t[-1] + 1e-6]
     if row.safe_state == "any":
         res.safe_state_reached = True
     elif row.safe_state == "track":
@@ -517,11 +545,17 @@ def run_matrix(matrix: Matrix, out, *, workers: int | None = None, progress: boo
                 print(f"hil faults: {res.id} ({res.mode}): {res.verdict}"
                       + (f" ({'; '.join(res.reasons)})" if res.reasons else "") + f" [{res.wall_s:.0f} s]",
                       file=sys.stderr, flush=True)
-    ordered = [results[row.id] for row in matrix.rows]
+            _write_tables(matrix, out, results)  # after every row: an interrupted matrix keeps what finished
+    return [results[row.id] for row in matrix.rows]
+
+
+def _write_tables(matrix: Matrix, out: pathlib.Path, results: dict) -> None:
+    done = [results[row.id] for row in matrix.rows if row.id in results]
+    waiting = [row.id for row in matrix.rows if row.id not in results]
+    note = f"\n\nNot run yet: {', '.join(waiting)}.\n" if waiting else "\n"
     (out / "faults.md").write_text(f"# Fault matrix {matrix.name}\n\nBase scenario: {matrix.scenario_path}\n\n"
-                                   + faults_table(ordered) + "\n")
-    (out / "faults.json").write_text(json.dumps(summary(matrix, ordered), indent=2) + "\n")
-    return ordered
+                                   + faults_table(done) + note)
+    (out / "faults.json").write_text(json.dumps(summary(matrix, done), indent=2) + "\n")
 
 
 def summary(matrix: Matrix, results: list[RowResult]) -> dict:

@@ -22,6 +22,8 @@ separate OS processes, wire their MAVLink port and CAN bus, supervise them, coll
 Outputs in `out_dir`: states.csv, can.log, mavlink.tlog, metrics.json, run.json, autopilot.toml,
 autopilot.csv, plant_stats.json, autopilot_stats.json, report.md, track.png, timeseries.png, and each
 child's stderr (`plant-emulator.stderr`, `autopilot.stderr`). `metrics["report"]` is the report path.
+The process faults of `[[faults]]` (`kill_plant`, `kill_autopilot`) are done here, by `ProcessFaults`
+(with them also plant_checkpoint.json and autopilot.killed-N.csv; docs/faults.md).
 The protocol, the `[wire]` table and the failure handling are described in docs/bench.md.
 """
 
