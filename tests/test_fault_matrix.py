@@ -17,7 +17,7 @@ TINY = f"""
 [matrix]
 name = "tiny"
 scenario = "{SEED_ROUTE}"
-speed = 10.0
+speed = 5.0
 
 [[row]]
 id = "corrupt"
@@ -31,7 +31,7 @@ probability = 0.1
 [[row]]
 id = "kill_plant"
 mode = "accelerated"
-duration_s = 120.0
+duration_s = 150.0
 expect_alert = "heading_lost"
 alert_limit_s = 3.0
 safe_state = "standby"
@@ -44,11 +44,11 @@ restart_after_s = 10.0
 [[row]]
 id = "kill_autopilot"
 mode = "accelerated"
-duration_s = 120.0
+duration_s = 150.0
 route = false
 [[row.faults]]
 kind = "kill_autopilot"
-start_s = 30.0
+start_s = 20.0
 restart_after_s = 10.0
 """
 
@@ -60,7 +60,7 @@ def tiny(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("matrix")
     path = tmp / "tiny.toml"
     path.write_text(TINY)
-    rc = main(["faults", str(path), "--out", str(tmp / "out"), "--workers", "2", "--json"])
+    rc = main(["faults", str(path), "--out", str(tmp / "out"), "--json"])
     table = json.loads((tmp / "out" / "faults.json").read_text())
     return rc, table, {r["id"]: r for r in table["results"]}, tmp / "out"
 
@@ -103,7 +103,7 @@ def test_kill_plant_is_resumed_and_the_record_is_whole(tiny):
     from hil.wire.records import read_states_csv
 
     t = [r["t_s"] for r in read_states_csv(run / "states.csv")]
-    assert t[-1] >= 119.9 and max(b - a for a, b in zip(t, t[1:])) < 0.15  # one row a tick, the outage included
+    assert t[-1] >= 149.9 and max(b - a for a, b in zip(t, t[1:])) < 0.15  # one row a tick, the outage included
     # the autopilot lost its heading while the plant was gone, within its timeout, and fell back to standby
     r = rows["kill_plant"]
     assert r["alert_after_s"] is not None and r["alert_after_s"] <= 3.0 and r["safe_state_reached"]
@@ -119,21 +119,24 @@ def test_kill_autopilot_comes_back_in_its_start_mode(tiny):
     assert (run / "autopilot.killed-1.csv").exists() and (run / "autopilot.csv").exists()
     from hil.bench.fault_matrix import mode_timeline
 
-    modes = [m for t, m in mode_timeline(run) if t > window["back_at_s"]]
+    from hil.wire.records import read_states_csv
+
+    end = read_states_csv(run / "states.csv")[-1]["t_s"]  # after it the autopilot loses the plant that ended
+    modes = [m for t, m in mode_timeline(run) if window["back_at_s"] < t <= end]
     assert modes and set(modes) == {"track"}  # the configuration's start mode, no silent other
     assert rows["kill_autopilot"]["max_xte_after_m"] < 20.0  # it steered the route again
 
 
 @pytest.mark.parametrize("change, key, words", [
     (("[[row]]\nid = \"corrupt\"", "[[row]]\nid = \"kill_plant\""), r"row\[1\]\.id", "earlier row"),
-    (('mode = "accelerated"\nduration_s = 120.0\nexpect_alert', 'mode = "lockstep"\nduration_s = 120.0\nexpect_alert'),
+    (('mode = "accelerated"\nduration_s = 150.0\nexpect_alert', 'mode = "lockstep"\nduration_s = 150.0\nexpect_alert'),
      r"row\[1\]\.faults\[0\]\.kind", "lockstep would wait"),
     (("probability = 0.1", "probability = 2.0"), r"row\[0\]\.faults\[0\]\.probability", "0 to 1"),
     (('safe_state = "standby"', 'safe_state = "parked"'), r"row\[1\]\.safe_state", "expected one of"),
     (('expect_alert = "heading_lost"', 'expect_alert = "heading_gone"'), r"row\[1\]\.expect_alert", "alert ids"),
     (("restart_after_s = 10.0\n\n[[row]]", "restart_after_s = 10.0\nend_s = 50.0\n\n[[row]]"),
      r"row\[1\]\.faults\[0\]\.end_s", "not a field"),
-    (("speed = 10.0", "speed = -1.0"), r"matrix\.speed", "positive"),
+    (("speed = 5.0", "speed = -1.0"), r"matrix\.speed", "positive"),
 ])
 def test_a_bad_matrix_is_refused_naming_the_field(tmp_path, change, key, words):
     from hil.bench.fault_matrix import load_matrix

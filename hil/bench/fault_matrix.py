@@ -430,8 +430,8 @@ def evaluate(row: Row, out: pathlib.Path, metrics: dict, route, period_s: float,
     res = RowResult(id=row.id, kinds=row.kinds, mode=row.mode, expect_alert=row.expect_alert,
                     alert_limit_s=row.alert_limit_s, safe_state=row.safe_state, out_dir=str(out))
     onset, end = _window(row, duration)
-    windows = [(float(w["start_s"]), float(w["end_s"])) for w in metrics.get("faults") or []
-               if w.get("kind") in ("kill_plant", "kill_autopilot") and w.get("end_s") is not None]
+    kills = [w for w in metrics.get("faults") or [] if w.get("kind") in ("kill_plant", "kill_autopilot")]
+    windows = [(float(w["start_s"]), float(w["end_s"])) for w in kills if w.get("end_s") is not None]
     end = max([end] + [b for _a, b in windows])
     res.onset_s, res.window_end_s = onset, end
     rows = read_states_csv(out / "states.csv")
@@ -444,7 +444,8 @@ def evaluate(row: Row, out: pathlib.Path, metrics: dict, route, period_s: float,
     rms = metrics.get("rms_xte_settled_m")
     res.rms_xte_settled_m = float(rms) if isinstance(rms, (int, float)) and math.isfinite(rms) else None
     res.route_completed = bool(metrics.get("reached"))
-    reasons = []
+    reasons = [f"{w['kind']}: the program was not back before the end of the run" for w in kills
+               if "back_at_s" not in w]
     clock = autopilot_clock(out)
     if row.expect_alert:
         first = next((a for a in run_alerts(out, clock) if a.get("id") == row.expect_alert and raised(a)

@@ -532,6 +532,7 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
         deadline = time.monotonic() + timeout_s
         seen = 0
         t_plant = 0.0
+        cut_short = False  # the run ended while a killed autopilot was starting again
         while True:
             with plant._cond:
                 plant._cond.wait(timeout=0.1)
@@ -569,7 +570,11 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
                     except UserError:
                         if plant.alive() or plant.proc.returncode != 0:
                             raise
-                        break  # the plant finished the run while the autopilot was starting again
+                        # the plant finished the run while the autopilot was starting again: it is
+                        # stopped as it is, before it could say READY (so no exit status is asked of it)
+                        autopilot.stop()
+                        cut_short = True
+                        break
                     with plant._cond:  # the plant's time now: its last PROGRESS, read or not
                         progress = [line for line in plant.lines if line.startswith("PROGRESS")]
                     record["back_at_s"] = round(float(progress[-1].split()[1]) if progress else t_plant, 3)
@@ -590,7 +595,7 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
         if rc != 0:
             raise plant.died_error("at the end of the run")
         rc = autopilot.stop()
-        if rc not in (0, None):
+        if rc not in (0, None) and not cut_short:
             raise autopilot.died_error("when stopped with SIGTERM (expected exit status 0)")
     except BaseException:
         _stop_all(children)
