@@ -14,8 +14,8 @@ import time
 import pyarrow.parquet as pq
 import pytest
 
-from hil.bench.campaign import (TIMING_COLUMNS, execute_run, load_campaign, run_campaign, run_seeds, run_specs,
-                                validate_campaign)
+from hil.bench.campaign import (TIMING_COLUMNS, _Progress, execute_run, load_campaign, run_campaign, run_seeds,
+                                run_specs, validate_campaign)
 from hil.cli import main
 from hil.wire.errors import ConfigError
 
@@ -181,6 +181,86 @@ def test_resume_after_an_interrupt_gives_the_uninterrupted_table(six, two_worker
     again = pq.read_table(out / "results.parquet").to_pylist()
     assert {r["run_id"]: r["wall_time_s"] for r in again if r["run_id"] in done} == \
         {r["run_id"]: r["wall_time_s"] for r in kept.to_pylist()}
+
+
+def _parts(out: pathlib.Path) -> int:
+    return len(list((out / "results.parts").glob("part-*.parquet"))) if (out / "results.parts").exists() else 0
+
+
+def _wait_for(condition, what: str, timeout_s: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.02)
+
+
+def test_a_lost_worker_and_ctrl_c_keep_what_finished_and_resume_completes(six, two_workers, capsys):
+    """`hil campaign` as its own process: its worker is killed (SIGKILL) after the first run; the nanny
+    starts a new one and the campaign goes on, the lost run done again, not an error row. Then Ctrl-C as a
+    terminal sends it (SIGINT to the whole process group, workers too): exit 130, no traceback, the
+    finished runs merged into results.parquet; --resume completes the uninterrupted table."""
+    import psutil
+
+    out = six / "ctrl_c"
+    err = six / "ctrl_c.stderr"
+    proc = subprocess.Popen([sys.executable, "-m", "hil.cli", "campaign", str(six / "six.toml"), "--workers", "1",
+                             "--out", str(out)], stdout=subprocess.DEVNULL, stderr=open(err, "wb"),
+                            start_new_session=True)
+    try:
+        _wait_for(lambda: _parts(out) >= 1, "the first finished run")
+        workers = [c for c in psutil.Process(proc.pid).children() if "spawn_main" in " ".join(c.cmdline())]
+        assert len(workers) == 1
+        workers[0].kill()
+        _wait_for(lambda: _parts(out) >= 2 or proc.poll() is not None, "a run after the lost worker")
+        os.killpg(proc.pid, signal.SIGINT)
+        assert proc.wait(timeout=60) == 130
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    text = err.read_text()
+    assert "Traceback" not in text and "KeyboardInterrupt" not in text, text
+    assert "interrupted;" in text and "--resume continues" in text
+    kept = pq.read_table(out / "results.parquet").to_pylist()
+    assert 2 <= len(kept) < 6 and not (out / "results.parts").exists()
+    assert all(r["status"] == "ok" for r in kept), [r["error"] for r in kept]
+    assert main(["campaign", str(six / "six.toml"), "--workers", "1", "--out", str(out), "--resume", "--json"]) == 0
+    assert f"resuming, {len(kept)} runs already" in capsys.readouterr().err
+    assert read_results(out).to_pylist() == two_workers.to_pylist()
+
+
+def test_progress_is_a_bar_on_a_terminal_and_plain_lines_otherwise(capsys):
+    def feed(bar):
+        for i in range(20):
+            bar.update({"status": "error" if i % 5 == 0 else "ok"})
+        bar.close()
+        return capsys.readouterr().err
+
+    bar = feed(_Progress(20, "campaign x", True, tty=True))
+    assert "20/20" in bar and "errors=4" in bar and "|" in bar and "runs done" not in bar
+    lines = feed(_Progress(20, "campaign x", True, tty=False)).splitlines()
+    assert lines == [f"campaign x: {k}/20 runs done, {(k + 4) // 5} failed" for k in range(2, 21, 2)]
+    assert feed(_Progress(20, "campaign x", False, tty=True)) == ""
+
+
+def test_keep_runs_keeps_a_directory_that_reproduces_the_row(tmp_path):
+    from hil.bench.closed_loop import run_in_process
+    from hil.wire.scenario import load_scenario
+
+    short_scenario(tmp_path, 300.0)
+    (tmp_path / "k.toml").write_text('[campaign]\nname = "keep"\nscenario = "short.toml"\nseed = 3\n[vary]\n'
+                                     '"environment.current_speed_mps" = { uniform = [0.2, 1.0] }\n')
+    spec = run_specs(load_campaign(tmp_path / "k.toml"), keep_root=tmp_path / "o" / "runs")[0]
+    row = execute_run(spec)
+    assert row["status"] == "ok", row["error"]
+    kept = tmp_path / "o" / "runs" / "run-000000"
+    for name in ("scenario.toml", "states.csv", "metrics.json", "report.md", "track.png"):
+        assert (kept / name).is_file(), name
+    # the kept scenario is the run: its values and seed, alone
+    scenario = load_scenario(kept / "scenario.toml")
+    assert scenario.environment.current_speed_mps == row["environment.current_speed_mps"] > 0.2
+    again = run_in_process(scenario).metrics
+    assert again["max_abs_xte_m"] == row["max_abs_xte_m"] and again["rms_xte_settled_m"] == row["rms_xte_settled_m"]
 
 
 def test_resume_refuses_results_of_another_campaign(six, two_workers, tmp_path):

@@ -13,6 +13,7 @@ columns and the determinism rules are documented in docs/campaigns.md.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import hashlib
 import itertools
@@ -21,8 +22,10 @@ import math
 import os
 import pathlib
 import shutil
+import signal
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass
 
@@ -578,7 +581,7 @@ class _Progress:
         self.total, self.label, self.enabled = total, label, enabled
         self.done = self.errors = 0
         self.bar = None
-        self.last_line, self.last_frac = time.monotonic(), 0.0
+        self.last_line, self.last_tenth = time.monotonic(), 0
         if enabled and (sys.stderr.isatty() if tty is None else tty):
             from tqdm import tqdm
 
@@ -593,9 +596,9 @@ class _Progress:
             self.bar.update(1)
             self.bar.set_postfix(errors=self.errors, refresh=False)
             return
-        frac = self.done / max(self.total, 1)
-        if frac - self.last_frac >= 0.1 or time.monotonic() - self.last_line >= 30 or self.done == self.total:
-            self.last_line, self.last_frac = time.monotonic(), frac
+        tenth = 10 * self.done // max(self.total, 1)  # whole tenths: no float steps skipping a line
+        if tenth > self.last_tenth or time.monotonic() - self.last_line >= 30 or self.done == self.total:
+            self.last_line, self.last_tenth = time.monotonic(), tenth
             print(f"{self.label}: {self.done}/{self.total} runs done, {self.errors} failed", file=sys.stderr, flush=True)
 
     def close(self) -> None:
@@ -608,6 +611,35 @@ def default_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:
         return max(1, os.cpu_count() or 1)
+
+
+def dask_setup(worker) -> None:
+    """The embedded cluster's worker preload (dask runs it as each worker process starts): the worker
+    ignores SIGINT. Ctrl-C on a terminal reaches the whole foreground process group, the workers too;
+    a worker that took it would die mid-run with a traceback of its own, and the client would see a
+    lost worker. Ignoring it leaves the interrupt to the client, which keeps what finished and closes
+    the cluster (docs/campaigns.md, "Interrupts and resume"). A cluster of its own (`--scheduler`) is
+    left as its owner started it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@contextlib.contextmanager
+def _interrupt_held():
+    """Hold a Ctrl-C that comes while the cluster starts until it has started, then raise it: the
+    caller closes a started cluster as after any interrupt, where one stopped half-way through its start
+    cannot be closed (dask's exit hook then fails on it with a traceback). Outside the main thread, where
+    Python delivers no signal, a plain pass-through."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if held:
+        raise KeyboardInterrupt
 
 
 def _client(workers: int | None, scheduler: str | None):
@@ -636,7 +668,8 @@ def _client(workers: int | None, scheduler: str | None):
         # when a cluster already holds it; that is expected here, not worth a warning
         warnings.filterwarnings("ignore", message=r"Port \d+ is already in use")
         cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None, silence_logs=logging.CRITICAL)
+                               host="127.0.0.1", dashboard_address=None, silence_logs=logging.CRITICAL,
+                               preload=[__name__])  # dask_setup below, in every worker (and a respawned one)
     return Client(cluster), cluster
 
 
@@ -668,9 +701,12 @@ def run_campaign(campaign: Campaign, out, *, workers: int | None = None, schedul
         from distributed import as_completed
 
         own = client is None
-        client, cluster = _client(workers, scheduler) if own else (client, None)
+        cluster = None
         bar = _Progress(len(todo), label, progress)
         try:
+            if own:
+                with _interrupt_held():
+                    client, cluster = _client(workers, scheduler)
             keys = [f"hil-campaign-{campaign.name}-{campaign.digest}-{s.run_id}" for s in todo]
             futures = client.map(execute_run, todo, key=keys, pure=False)
             by_key = {f.key: s for f, s in zip(futures, todo)}
@@ -694,7 +730,7 @@ def run_campaign(campaign: Campaign, out, *, workers: int | None = None, schedul
             try:
                 store.consolidate()
             finally:
-                if own:
+                if own and client is not None:
                     client.close()
                 if cluster is not None:
                     cluster.close()
