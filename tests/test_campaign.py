@@ -164,6 +164,23 @@ def test_a_run_that_raises_is_an_error_row_and_the_campaign_goes_on(tmp_path):
     assert "Failed runs" in (tmp_path / "o" / "report.md").read_text()
 
 
+def test_a_lockstep_run_that_times_out_is_an_error_row(tmp_path):
+    import tempfile
+
+    short_scenario(tmp_path, 300.0)
+    (tmp_path / "t.toml").write_text('[campaign]\nname = "slow"\nscenario = "short.toml"\nmode = "lockstep"\n'
+                                     'timeout_s = 1\n')
+    spec = run_specs(load_campaign(tmp_path / "t.toml"))[0]
+    runs_dirs = pathlib.Path(tempfile.gettempdir()).glob
+    before = set(runs_dirs(f"hil-campaign-{spec.run_id}-*"))
+    row = execute_run(spec)  # 300 s of lockstep ticks take longer than 1 s of wall time
+    assert row["status"] == "error" and row["success"] is False
+    assert "did not finish within 1 s of wall time" in row["error"]
+    assert "max_abs_xte_m" not in row and row["controller"] == "smc"
+    # its temporary run directory is gone with the two programs
+    assert set(runs_dirs(f"hil-campaign-{spec.run_id}-*")) <= before
+
+
 def test_resume_after_an_interrupt_gives_the_uninterrupted_table(six, two_workers):
     campaign = load_campaign(six / "six.toml")
     out = six / "resumed"

@@ -44,13 +44,18 @@ TRACK_EVERY_S = 10.0           # the track each run returns: one point per this 
 SUCCESS_XTE_LPP = 0.5          # success: reached the last waypoint and max_abs_xte_tracking_m within this many Lpp
 # the columns that measure the machine, not the ship: they differ from run to run of the same file and
 # are left out of every determinism comparison (docs/campaigns.md)
-TIMING_COLUMNS = ("wall_time_s", "loop_time_s")
+TIMING_COLUMNS = ("wall_time_s", "cpu_time_s", "loop_time_s")
 LEADING_COLUMNS = ("run_id", "seed", "controller", "status", "error", "success")
 TRACK_COLUMNS = ("track_t_s", "track_north_m", "track_east_m", "track_heading_deg")
 # the turn and settled metrics summary.json gives percentiles of, per controller
 SUMMARY_METRICS = ("max_turn_overshoot_m", "max_abs_xte_after_turn_m", "rms_xte_settled_m", "max_abs_xte_settled_m")
 TRACKING = "max_abs_xte_tracking_m"
 PLOT_METRICS = SUMMARY_METRICS + (TRACKING,)
+# the embedded cluster's workers: no statistical profiler. dask's worker samples the stack of every
+# thread 100 times a second for the dashboard's profile page (on by default); a campaign's cluster has
+# no dashboard, and the sampling takes the GIL from the run and a core from the other workers (0.8 % of
+# a core per worker, docs/campaigns.md "Throughput")
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
 FLUSH_EVERY_S = 1.0            # a finished run reaches the disk within about this long
 WORKER_WAIT_S = 60.0           # an existing scheduler must have a worker within this long
 
@@ -447,7 +452,7 @@ def tracking_xte(metrics: dict) -> float | None:
 def execute_run(spec: RunSpec) -> dict:
     """One run, as its results row. Never raises: a run that fails (raises, times out, diverges) is a
     row with status "error" and the error text, so it never stops the campaign."""
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.thread_time()
     row = {"run_id": spec.run_id, "seed": spec.seed, **spec.row_values(), "controller": None, "status": "ok",
            "error": "", "success": False}
     try:
@@ -470,6 +475,9 @@ def execute_run(spec: RunSpec) -> dict:
     except Exception as exc:  # every failure is a row: the campaign goes on
         row.update(status="error", error=f"{type(exc).__name__}: {exc}", success=False)
     row["wall_time_s"] = time.perf_counter() - wall0
+    # the CPU this thread spent on the run: below wall_time_s by the time it waited (for a core, for the
+    # GIL) or, in lockstep, left to the two programs
+    row["cpu_time_s"] = time.thread_time() - cpu0
     return row
 
 
@@ -663,7 +671,10 @@ def _client(workers: int | None, scheduler: str | None):
         return client, None
     import warnings
 
-    with warnings.catch_warnings():
+    import dask
+
+    # each nanny hands its worker processes (a respawned one too) the config of the moment it was made
+    with warnings.catch_warnings(), dask.config.set(WORKER_CONFIG):
         # the scheduler's small HTTP server (health checks) tries :8787 first and takes another port
         # when a cluster already holds it; that is expected here, not worth a warning
         warnings.filterwarnings("ignore", message=r"Port \d+ is already in use")
