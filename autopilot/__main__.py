@@ -79,6 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", default=None, metavar="FILE",
                    help="tuning parameters (autopilot.params, name = value): loaded at start, written on every "
                         "accepted PARAM_SET; a missing file starts empty")
+    p.add_argument("--signing-key", default=None, metavar="FILE",
+                   help="MAVLink 2 signing on the HIL link and --gcs: FILE holds a passphrase, the key is its "
+                        "SHA-256 (MAVProxy's `signing key PASSPHRASE`); unsigned, wrongly signed or replayed "
+                        "commands, mission and parameter messages are refused and counted (docs/protocol.md)")
     add_runtime_arguments(p)
     return p
 
@@ -86,6 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from autopilot.config import load_autopilot_config
+    from hil.wire.links import read_signing_key
     from autopilot.service import AutopilotService, ServiceOptions, Stop
 
     def on_signal(signum, _frame):
@@ -104,6 +109,7 @@ def main(argv=None) -> int:
         if reply is not None and not (args.nmea0183 or "").startswith("udpin:"):
             raise UserError("--nmea0183-reply goes with --nmea0183 udpin:HOST:PORT (over tcp the replies go back "
                             "on the connection)")
+        signing_key = None if args.signing_key is None else read_signing_key(args.signing_key, "autopilot")
         options = ServiceOptions(nmea0183_url=args.nmea0183, nmea0183_reply=reply,mode=args.mode, speed=args.speed, mavlink_url=args.mavlink, bus=args.bus,
                                  can_profile=args.can_profile, source=args.source, address=args.address,
                                  engine_address=args.engine_address, can_rates=dict(args.can_rate),
@@ -111,7 +117,7 @@ def main(argv=None) -> int:
                                  tick_time=args.tick_time,
                                  profile_costs=args.profile_costs, fault_crash_at_s=args.fault_crash_at,
                                  spin_polls=args.spin_polls, rehearse_s=rehearsal_lead(args),
-                                 bench_run=args.bench_run,
+                                 bench_run=args.bench_run, signing_key=signing_key,
                                  **ms_option("rt_spin_s", args.rt_spin_ms),
                                  **ms_option("output_phase_s", args.output_phase_ms, zero=None))
         cpu_limit = apply_realtime_tuning("autopilot", args)

@@ -60,6 +60,13 @@ plotter`` address only, when one is configured), and handed to the core (`Autopi
 stamped with the tick's time), which NAV mode steers. Once per simulated second HDT, ROT and RSA go
 back to an NMEA 0183 plotter. The counters (bad checksums among them) are in the stats JSON.
 
+Signing (``--signing-key FILE``, docs/protocol.md): MAVLink 2 signing, pymavlink's, on the HIL link
+and the ground station's. Everything sent is signed; of what comes in, only HEARTBEAT, RADIO_STATUS
+and RADIO may come unsigned (`hil.wire.links.UNSIGNED_ALLOWED`), and on the HIL link the plant's
+sensor messages until the plant has sent one signed (`PLANT_UNSIGNED_UNTIL_SIGNED`). Any other
+message unsigned, signed with another key or replayed never reaches the pilot: counted in the stats
+(``signing_refused`` and by reason), said on stderr and by STATUSTEXT at most every 10 s.
+
 SIGINT/SIGTERM: a final order (rudder midships, RPM held at the last order) on CAN and MAVLink, logs
 flushed, exit 0. Stdout: ``READY`` once the bus and link are open.
 """
@@ -84,7 +91,7 @@ from hil.wire.codecs import mavlink as mav
 from hil.wire.codecs import nmea2000 as n2k
 from hil.wire.errors import UserError
 from hil.wire.geodesy import to_geodetic, to_local
-from hil.wire.links import open_mavlink
+from hil.wire.links import UNSIGNED_ALLOWED, open_mavlink
 from hil.wire.node import (AUTOPILOT_ADDRESS, AUTOPILOT_COMPONENT, AUTOPILOT_SCHEDULED_PGNS, ENGINE_ADDRESS, MAV_SYSTEM,
                            WireNode, device_name, pgn_schedule)
 from hil.wire.process import PhaseTimer, StopRequested, spin_polls_for
@@ -129,6 +136,7 @@ class ServiceOptions:
     params_path: str | None = None  # --params FILE: parameters loaded at start, saved on every accepted set
     tick_time: str = "wall"       # realtime, nmea2000: "wall" (own clock) or "heading-count" (n-th heading at n periods)
     bench_run: bool = False  # started by `hil run`: a SIGTERM is the bench ending a finished run
+    signing_key: bytes | None = None  # --signing-key FILE: MAVLink 2 signing on both links (module doc)
 
 
 # a chart plotter's NMEA 2000 messages (the default profile's DBC names) and the values that make one
@@ -139,6 +147,14 @@ GROUND_MESSAGES = frozenset(("COMMAND_LONG", "COMMAND_INT", "SET_MODE", "MISSION
                              "MISSION_ITEM", "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST",
                              "MISSION_CLEAR_ALL", "MISSION_SET_CURRENT", "MISSION_ACK", "PARAM_REQUEST_LIST",
                              "PARAM_REQUEST_READ", "PARAM_SET"))
+
+
+# what the plant may send unsigned to a signing autopilot: its sensor messages, until it has sent one
+# signed (a plant-emulator with --signing-key is then held to signing; one without still drives the run)
+PLANT_UNSIGNED_UNTIL_SIGNED = frozenset((mav.mavlink2.MAVLINK_MSG_ID_HIL_GPS,
+                                         mav.mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
+                                         mav.mavlink2.MAVLINK_MSG_ID_RAW_RPM))
+SIGNING_ALERT_EVERY_S = 10.0  # wall seconds between two STATUSTEXTs saying messages were refused
 
 
 class Stop(StopRequested):
@@ -202,6 +218,8 @@ class AutopilotService:
         self._plotter_reply_t = 0.0
         self.alert_log: list = []  # every alert state change, for autopilot_stats.json ("alerts")
         self.mode_log: list = []  # every mode change, for autopilot_stats.json ("modes")
+        self._signing_said = 0            # signing refusals already said by STATUSTEXT
+        self._signing_alert_at = 0.0      # monotonic time before which no further one is said
 
     # ------------------------------------------------------------------ setup
     def load_params(self) -> None:
@@ -222,7 +240,10 @@ class AutopilotService:
     def open(self) -> None:
         claimer = n2k.AddressClaimer(device_name(self.opt.address, n2k.DEVICE_FUNCTION_AUTOPILOT), self.opt.address)
         # the heading's socket is read first (--source)
-        node = WireNode.open("autopilot", bus=self.opt.bus, mavlink_url=self.opt.mavlink_url,
+        key = self.opt.signing_key
+        signing = None if key is None else {"signing_key": key, "allow_unsigned": UNSIGNED_ALLOWED,
+                                            "allow_unsigned_until_signed": PLANT_UNSIGNED_UNTIL_SIGNED}
+        node = WireNode.open("autopilot", bus=self.opt.bus, mavlink_url=self.opt.mavlink_url, signing=signing,
                              component=AUTOPILOT_COMPONENT, can_profile=self.opt.can_profile, devices=[claimer],
                              stats=self.stats, costs=self.costs, can_first=self.opt.source == "nmea2000",
                              spin_polls=self.spin_polls, stamp_rx=not self.clock.lockstep, schedule=self.schedule)
@@ -231,7 +252,8 @@ class AutopilotService:
             node.after_round = self.lockstep_ticks
         self.node, self.profile, self.bus, self.mav = node, node.profile, node.bus, node.link
         if self.opt.gcs_url:
-            self.gcs = open_mavlink(self.opt.gcs_url, MAV_SYSTEM, AUTOPILOT_COMPONENT)
+            self.gcs = open_mavlink(self.opt.gcs_url, MAV_SYSTEM, AUTOPILOT_COMPONENT, signing_key=key,
+                                    allow_unsigned=UNSIGNED_ALLOWED, link_id=1)
         if self.opt.nmea0183_url:
             from autopilot.plotter_link import PlotterLink
 
@@ -570,16 +592,29 @@ class AutopilotService:
     def poll_ground(self) -> None:
         """What the ground station sent since the last look, and the mission protocol's time-outs."""
         self._mission_outcome(self.mission.poll(time.monotonic()), self.gcs or self.mav)
-        if self.gcs is None:
-            return
-        for _ in range(100):  # bounded: a flood waits for the next tick
+        for _ in range(100 if self.gcs is not None else 0):  # bounded: a flood waits for the next tick
             msg = self.gcs.conn.recv_msg()
             if msg is None:
-                return
+                break
             if msg.get_type() == "BAD_DATA":
-                self.stats["gcs_bad_data"] += 1
+                if not self.gcs.refused(msg, self.stats):
+                    self.stats["gcs_bad_data"] += 1
                 continue
             self.handle_ground(msg, self.gcs)
+        self.report_signing()
+
+    def report_signing(self) -> None:
+        """Messages refused by signing since the last look (on either link), said on stderr and by
+        STATUSTEXT at most every `SIGNING_ALERT_EVERY_S`; the counts are in the stats
+        (``signing_refused_unsigned``, ``_wrong_key``, ``_replayed``)."""
+        refused = self.stats["signing_refused"]
+        if refused <= self._signing_said or time.monotonic() < self._signing_alert_at:
+            return
+        self._signing_said, self._signing_alert_at = refused, time.monotonic() + SIGNING_ALERT_EVERY_S
+        how = ", ".join(f"{self.stats[f'signing_refused_{why}']} {why.replace('_', ' ')}"
+                        for why in (mav.UNSIGNED, mav.WRONG_KEY, mav.REPLAYED) if self.stats[f"signing_refused_{why}"])
+        self.alert(f"signing: {refused} MAVLink messages refused so far ({how})",
+                   f"Signing: {refused} msgs refused", mav.mavlink2.MAV_SEVERITY_WARNING)
 
     def supervise(self, silent_s: float) -> None:
         """Realtime: no heading for ``silent_s`` of simulated time, at least the heading timeout (the
@@ -899,7 +934,8 @@ class AutopilotService:
         if self._log_file is not None:
             self._log_file.flush()
         if self.opt.stats_path:
-            stats = {"ticks": self.ticks, **dict(self.stats), "can_stats": dict(self.profile.stats),
+            stats = {"ticks": self.ticks, "signing": self.opt.signing_key is not None, **dict(self.stats),
+                     "can_stats": dict(self.profile.stats),
                      "plausibility": dict(self.autopilot.plausibility.stats), "alerts": self.alert_log,
                      "modes": self.mode_log}
             leg = self.plotter.leg

@@ -80,6 +80,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true",
                    help="continue a killed plant's run in --out from its plant_checkpoint.json: the logs "
                         "appended, the ship carried over the outage with the gear and shaft held (docs/faults.md)")
+    p.add_argument("--signing-key", default=None, metavar="FILE",
+                   help="MAVLink 2 signing on the HIL link: FILE holds a passphrase, the key is its SHA-256 (the "
+                        "autopilot's --signing-key file); every message sent is signed, and orders unsigned, "
+                        "wrongly signed or replayed are refused and counted (docs/protocol.md)")
     add_runtime_arguments(p)
     return p
 
@@ -106,6 +110,13 @@ def main(argv=None) -> int:
         print("plant-emulator: error: --checkpoint and --resume need --mode realtime or accelerated (a lockstep "
               "run cannot lose its plant: the autopilot answers each of its ticks)", file=sys.stderr)
         return 2
+    from hil.wire.links import read_signing_key
+
+    try:
+        signing_key = None if args.signing_key is None else read_signing_key(args.signing_key, "plant-emulator")
+    except UserError as exc:
+        print(f"plant-emulator: error: {exc}", file=sys.stderr)
+        return 2
     options = EmulatorOptions(
         mode=args.mode, speed=args.speed, mavlink_url=args.mavlink, bus=args.bus, can_profile=args.can_profile,
         out_dir=args.out, orders=args.orders, lockstep_timeout_s=args.lockstep_timeout,
@@ -115,7 +126,7 @@ def main(argv=None) -> int:
         engine_address=ENGINE_ADDRESS if args.engine_address is None else args.engine_address,
         can_rates=dict(args.can_rate),
         profile_costs=args.profile_costs, fault_crash_at_s=args.fault_crash_at,
-        spin_polls=args.spin_polls, rehearse_s=rehearsal_lead(args), wait_peer=not args.no_wait_peer, checkpoint=args.checkpoint or args.resume, resume=args.resume,
+        spin_polls=args.spin_polls, rehearse_s=rehearsal_lead(args), wait_peer=not args.no_wait_peer, checkpoint=args.checkpoint or args.resume, resume=args.resume, signing_key=signing_key,
         **ms_option("rt_spin_s", args.rt_spin_ms))
     cpu_limit = apply_realtime_tuning("plant-emulator", args)
     emulator = None

@@ -62,6 +62,12 @@ instant, without waiting for the autopilot's HEARTBEAT (it hears the plant's CAN
 The sensor models start afresh (their noise from the seed). A ``RESUMED <t checkpoint> <t resumed>``
 line says so before ``RUNNING``.
 
+Signing (``--signing-key FILE``, docs/protocol.md): the HIL link signed with pymavlink's MAVLink 2
+signing; everything sent is signed, and of what comes in only HEARTBEAT, RADIO_STATUS and RADIO may
+come unsigned: orders unsigned, wrongly signed or replayed are refused and counted in plant_stats.json
+(``signing_refused`` and by reason). The signatures' timestamps are the wall clock's; nothing the
+plant computes reads them, so lockstep results stay as they are.
+
 Stdout lines for the bench: ``LISTENING``, ``RUNNING``, ``PROGRESS <t> <duration> <wp>``, ``DONE``.
 """
 
@@ -86,6 +92,7 @@ from hil.wire.timing import timing_summary
 from hil.wire.codecs import mavlink as mav
 from hil.wire.codecs import nmea2000 as n2k
 from hil.wire.errors import UserError
+from hil.wire.links import UNSIGNED_ALLOWED
 from hil.wire.node import (AUTOPILOT_ADDRESS, ENGINE_ADDRESS, PLANT_ADDRESS, PLANT_COMPONENT, PLANT_SCHEDULED_PGNS,
                            WireNode, device_name, pgn_schedule)
 from hil.wire.process import PhaseTimer, spin_polls_for
@@ -171,6 +178,7 @@ class EmulatorOptions:
     wait_peer: bool = True        # wait for the autopilot's HEARTBEAT; False: a device under test that may speak only CAN
     checkpoint: bool = False      # realtime/accelerated: logs flushed and plant_checkpoint.json written every step
     resume: bool = False          # continue a killed plant's run from its checkpoint (module doc, "Resuming")
+    signing_key: bytes | None = None  # --signing-key FILE: the HIL link signed (only HEARTBEAT/RADIO_STATUS unsigned)
 
 
 class PlantEmulator:
@@ -241,7 +249,9 @@ class PlantEmulator:
                                    self.opt.plant_address)
         engine = n2k.AddressClaimer(device_name(self.opt.engine_address, n2k.DEVICE_FUNCTION_ENGINE,
                                                 n2k.DEVICE_CLASS_PROPULSION), self.opt.engine_address)
+        key = self.opt.signing_key
         node = WireNode.open("plant-emulator", bus=self.opt.bus, mavlink_url=self.opt.mavlink_url,
+                             signing=None if key is None else {"signing_key": key, "allow_unsigned": UNSIGNED_ALLOWED},
                              component=PLANT_COMPONENT, can_profile=self.opt.can_profile, devices=[plant, engine],
                              stats=self.stats, costs=self.costs, accept_sources=(self.opt.autopilot_address,),
                              spin_polls=self.spin_polls, schedule=self.schedule)
@@ -521,7 +531,13 @@ class PlantEmulator:
                       f"(MAVLink {'in' if mav_ok else 'missing'}, CAN orders {'in' if can_ok else 'missing'}); "
                       f"keeping the previous orders", file=sys.stderr)
                 if self.stats["lockstep_timeouts"] >= max(3, int(self.opt.peer_timeout_s / self.opt.lockstep_timeout_s)):
-                    raise UserError("plant-emulator: the autopilot stopped answering (lockstep time-outs)")
+                    refused = self.stats["signing_refused"]
+                    raise UserError("plant-emulator: the autopilot stopped answering (lockstep time-outs)"
+                                    + (f"; {refused} of its MAVLink messages were refused by signing (unsigned "
+                                       f"{self.stats['signing_refused_unsigned']}, another key "
+                                       f"{self.stats['signing_refused_wrong_key']}, replayed "
+                                       f"{self.stats['signing_refused_replayed']}): give both programs the same "
+                                       "--signing-key" if refused else ""))
                 if self.opt.orders == "can":
                     self.tsc1_count = max(self.tsc1_count, want_tsc1)
                 return

@@ -141,7 +141,7 @@ class WireNode:
 
     `devices` are the address claimers of the NMEA 2000 devices the program plays; the first is the
     program's own, whose address `address` is. `stats` and `costs` are the program's own counters and phase timer (the node adds
-    ``mav_bad_data``, ``encode_refused``, ``no_address``). `on_sent(frame)` sees every frame the node
+    ``mav_bad_data``, ``signing_refused*``, ``encode_refused``, ``no_address``). `on_sent(frame)` sees every frame the node
     sends on its own (claims and their answers), for a program that logs what it sends."""
 
     def __init__(self, program: str, profile: CanProfile, bus: can.BusABC, link, devices: list,
@@ -172,13 +172,15 @@ class WireNode:
 
     @classmethod
     def open(cls, program: str, *, bus: str, mavlink_url: str, component: int, can_profile: str,
-             devices: list, **kwargs) -> "WireNode":
+             devices: list, signing: dict | None = None, **kwargs) -> "WireNode":
         """Load the profile, open the bus and the MAVLink endpoint (`hil.wire.bus.open_bus`,
-        `hil.wire.links.open_mavlink`). Raises the UserError of whichever fails, with nothing left open."""
+        `hil.wire.links.open_mavlink`, with the keyword arguments `signing` for a signed link: its
+        ``signing_key`` and what may come unsigned). Raises the UserError of whichever fails, with
+        nothing left open."""
         profile = CanProfile.load(can_profile)
         the_bus = open_bus(bus)
         try:
-            link = open_mavlink(mavlink_url, MAV_SYSTEM, component)
+            link = open_mavlink(mavlink_url, MAV_SYSTEM, component, **(signing or {}))
         except BaseException:
             the_bus.shutdown()
             raise
@@ -282,7 +284,8 @@ class WireNode:
                 if msg is None:
                     return
             if msg.get_type() == "BAD_DATA":
-                self.stats["mav_bad_data"] += 1
+                if not self.link.refused(msg, self.stats):  # signing's refusals counted apart
+                    self.stats["mav_bad_data"] += 1
                 continue
             on_mav(msg)
 

@@ -47,6 +47,10 @@ def add_parser(sub) -> None:
                    help="a chart plotter's NMEA 0183 for the autopilot of a two-process run (its leg steers NAV "
                         "mode): udpin:HOST:PORT listens for the plotter's UDP output (e.g. udpin:127.0.0.1:10110 "
                         "for OpenCPN on this host), tcp:HOST:PORT connects to its TCP server")
+    p.add_argument("--signing-key", default=None, metavar="FILE",
+                   help="MAVLink 2 signing for a two-process run: both programs get FILE (a passphrase; the key is "
+                        "its SHA-256, as MAVProxy's `signing key PASSPHRASE`), so the HIL link is signed both "
+                        "ways and so is the --gcs link; the ground station needs the same passphrase")
     p.add_argument("--out", default=None, help="output directory (default out/<scenario name>)")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     p.set_defaults(func=run_command)
@@ -77,6 +81,16 @@ def run_command(args) -> int:
         except ValueError as exc:
             raise UserError(f"--nmea0183: {exc}") from None
     autopilot_args = (["--gcs", args.gcs] if args.gcs else []) + (["--nmea0183", args.nmea0183] if args.nmea0183 else [])
+    child_args: dict = {"autopilot": autopilot_args} if autopilot_args else {}
+    if args.signing_key is not None:
+        if args.in_process:
+            raise UserError("--signing-key is for a two-process run: the in-process loop has no MAVLink link to sign")
+        from hil.wire.links import read_signing_key
+
+        read_signing_key(args.signing_key, "hil run")  # a bad file fails here, before any program starts
+        key_file = str(pathlib.Path(args.signing_key).resolve())
+        for program in ("autopilot", "plant-emulator"):
+            child_args.setdefault(program, []).extend(["--signing-key", key_file])
     if args.bus is not None:
         if args.in_process:
             raise UserError("--bus applies to the two-process run, not to --in-process (which has no wire)")
@@ -104,7 +118,7 @@ def run_command(args) -> int:
         metrics = run_over_wire(scenario, pathlib.Path(args.scenario), mode=args.mode,
                                 speed=args.speed or (1.0 if args.mode != "accelerated" else 10.0),
                                 out_dir=out, progress=not args.json and sys.stderr.isatty(),
-                                child_args={"autopilot": autopilot_args} if autopilot_args else None)
+                                child_args=child_args or None)
     if args.json:
         from hil.wire.records import json_safe
 

@@ -361,3 +361,32 @@ def signing_timestamp_now() -> int:
     import time
 
     return int(max(time.time() - 1420070400, 0) * 100_000)
+
+
+def passphrase_key(passphrase: str) -> bytes:
+    """The 32-byte signing key of a passphrase: its SHA-256, as MAVProxy's ``signing setup`` / ``signing
+    key`` and ArduPilot's ground stations derive it (UTF-8, which is ASCII for MAVProxy's passphrases)."""
+    import hashlib
+
+    return hashlib.sha256(passphrase.encode("utf-8")).digest()
+
+
+# why a signing endpoint refused a message (`signing_refusal`)
+UNSIGNED, WRONG_KEY, REPLAYED = "unsigned", "wrong_key", "replayed"
+
+
+def signing_refusal(msg, signing_key: bytes | None) -> str | None:
+    """Why pymavlink's signing refused `msg` (a BAD_DATA whose reason is "Invalid signature"):
+    ``unsigned`` (no signature, or MAVLink 1), ``replayed`` (signed with our key but its timestamp is
+    not newer than the last one of its stream, or more than a minute older than ours), ``wrong_key``;
+    None for anything else (other bad data, a message, no key). The key is checked by pymavlink's own
+    `check_signature` on a fresh signing state, so only the timestamp test is left out."""
+    if signing_key is None or not _is(msg, "BAD_DATA") or getattr(msg, "reason", "") != "Invalid signature":
+        return None
+    buf = bytearray(msg.data)
+    if len(buf) < 10 + 2 + mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN or buf[0] != mavlink2.PROTOCOL_MARKER_V2 \
+            or not buf[2] & mavlink2.MAVLINK_IFLAG_SIGNED:
+        return UNSIGNED
+    probe = mavlink2.MAVLink(None)
+    probe.signing.secret_key = bytes(signing_key)
+    return REPLAYED if probe.check_signature(buf, buf[5], buf[6]) else WRONG_KEY
