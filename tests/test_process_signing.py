@@ -7,6 +7,7 @@ it. One run is shared by all the assertions."""
 
 import hashlib
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -100,9 +101,13 @@ def signed_run(tmp_path_factory):
         seen["texts"] = list(TEXTS)
         out, err = proc.communicate(timeout=120)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+        if proc.poll() is None:  # SIGINT: the bench stops both programs (a SIGKILL would orphan them)
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.communicate(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.communicate()
         gcs.close()
     assert proc.returncode == 0, err
     run = tmp / "run"
