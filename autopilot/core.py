@@ -44,8 +44,11 @@ from autopilot.pid import HeadingPid, LosPidController, PidGains
 from autopilot.sources import SourcePolicy
 from autopilot.smc import SlidingModeController, SmcGains
 from autopilot.speed import SpeedController, SpeedOrder
+from autopilot.weather import RudderWeather
 
 CONTROLLER_KINDS = ("smc", "pid", "ilos")
+# the last waypoint is reached this many declared fix sigmas inside its circle (0 on ideal sensors)
+ARRIVAL_MARGIN_SIGMAS = 3.0
 
 
 @dataclass(frozen=True)
@@ -101,7 +104,8 @@ class AutopilotConfig:
         return GuidanceConfig(switch_radius_m=self.switch_radius_lpp * self.lpp_m,
                               los_radius_m=self.los_radius_lpp * self.lpp_m, wheel_over=self.wheel_over,
                               turn_radius_m=self.turn_radius_m, wheel_over_lag_s=self.wheel_over_lag_s,
-                              course_change_indication_s=self.course_change_indication_s)
+                              course_change_indication_s=self.course_change_indication_s,
+                              arrival_margin_m=ARRIVAL_MARGIN_SIGMAS * self.navigation.gnss_position_noise_m)
 
 
 @dataclass(frozen=True)
@@ -137,6 +141,15 @@ def make_controller(config: AutopilotConfig):
     return IlosController(config.ilos, config.rudder_limit_rad, config.lpp_m)
 
 
+def make_weather(config: AutopilotConfig) -> RudderWeather | None:
+    """The rudder order's weather adjustment (`autopilot.weather`): only when the `[navigation]` table
+    declares sensor noise and its dead band is on (None: the controller's order passes unchanged)."""
+    n = config.navigation
+    if not (n.declared and n.weather_deadband_sigmas > 0 and n.weather_deadband_max_deg > 0):
+        return None
+    return RudderWeather(n.weather_deadband_sigmas, n.weather_deadband_max_deg, config.rudder_limit_rad)
+
+
 class Autopilot:
     def __init__(self, config: AutopilotConfig):
         self.config = config
@@ -147,6 +160,7 @@ class Autopilot:
         self.leg: tuple | None = None  # NAV: ((north, east) origin, (north, east) destination)
         self.leg_guidance: LosGuidance | None = None
         self.controller = make_controller(config)
+        self.weather = make_weather(config)
         self.heading_pid = HeadingPid(config.pid, config.rudder_limit_rad)
         self.speed = SpeedController(config.speed, config.rpm_max)
         self.supervisor = Supervisor(config.heading_timeout_s, config.position_timeout_s,
@@ -161,6 +175,7 @@ class Autopilot:
         self._heading_lost = False
         self._fix_age = 0.0
         self.nav: NavState | None = None
+        self.controller_order_rad = 0.0
         self.guidance_output: GuidanceOutput | None = None
 
     # ------------------------------------------------------------------ the operator's requests
@@ -377,6 +392,12 @@ class Autopilot:
                 psi_d = steer.psi_d_rad
             if mode == NAV:
                 g = steer
+        self.controller_order_rad = rudder  # before the weather adjustment, for logs and tests
+        if self.weather is not None:
+            if mode == STANDBY:
+                self.weather.reset()
+            else:
+                rudder = self.weather.step(rudder, dt, nav.yaw_rate_radps)
         self._rpm_order = rpm
         self.nav, self.guidance_output = nav, g
         if psi_d is None:

@@ -92,6 +92,7 @@ class GuidanceConfig:
     wheel_over_lag_s: float = 0.0  # steering lag added to the wheel-over distance
     course_change_indication_s: float = 60.0  # IMO: at least 60 s before wheel-over
     switch_on_passing: bool = True  # also switch when the ship passes the waypoint's normal line
+    arrival_margin_m: float = 0.0  # the last waypoint counts as reached this far inside its circle
 
 
 @dataclass(frozen=True)
@@ -144,7 +145,10 @@ class LosGuidance:
             err = leg_errors(north, east, self.route[self.wp_index - 1], wp)
             dist = math.hypot(north - wp[0], east - wp[1])
             to_go = err.length_m - err.along_m
-            inside = dist <= self.config.switch_radius_m
+            # arrival: a noisy position estimate inside the circle may be a ship just outside it, so
+            # with a margin the last waypoint is reached only that far inside
+            margin = self.config.arrival_margin_m if self.wp_index == last else 0.0
+            inside = dist <= self.config.switch_radius_m - margin
             at_wheel_over = (self.config.wheel_over and self.wp_index < last
                              and to_go <= self._switch_distance(self.wp_index, speed_mps)
                              and abs(err.xte_m) <= self._switch_distance(self.wp_index, speed_mps))

@@ -376,6 +376,9 @@ class NavigationConfig:
     wave_period_s: float = 10.0  # starting encounter period; tracked from the wave state
     wave_damping: float = 0.1  # relative damping lambda of the wave model
     wave_heading_sigma_deg: float = 0.3  # expected RMS of the wave-frequency heading
+    nomoto_k_per_s: float = 0.0  # the ship's Nomoto gain K (r = K delta in a steady turn); 0: no rudder model
+    nomoto_t_s: float = 0.0  # ... and time constant T (both from a turning test); 0: no rudder model
+    rudder_offset_noise_deg: float = 0.01  # with the rudder model: random walk of the rudder offset b, deg per sqrt(s)
     position_smoothing_s: float = 3.0  # a fix's correction spread over this (only with a declared position noise)
     gate_probability: float = 0.9999  # chi-square gate on a fix's innovation (2 dof)
     gate_alert_s: float = 5.0  # rejections persisting this long raise an alert
@@ -389,6 +392,9 @@ class NavigationConfig:
     max_yaw_accel_degps2: float = 5.0  # ... than this from the last accepted rate (plus the margin below)
     yaw_rate_margin_degps: float = 0.5
     max_accel_mps2: float = 1.0  # SOG changing faster than this from the last accepted (plus 0.5 m/s) is refused
+    # the rudder order's weather adjustment (autopilot.weather), run only with a declared noise:
+    weather_deadband_sigmas: float = 2.5  # dead band half-width in RMS of the order's high-frequency part (0: off)
+    weather_deadband_max_deg: float = 2.0  # ... at most this
 
     def __post_init__(self):
         if self.filter not in FILTER_KINDS:
@@ -423,7 +429,7 @@ _WAVE_PERIOD_BOUNDS_S = (3.0, 30.0)  # encounter periods the tracker may settle 
 _TURN_ACCEL_FACTOR = 1.0
 _N = 0, 1  # state indices: north, east
 _U, _VG = 2, 3  # ground velocity along and across (+ starboard) the heading
-_PSI, _R, _XI, _PSIW = 4, 5, 6, 7
+_PSI, _R, _PSIW, _RW = 4, 5, 6, 7  # + the wave-frequency heading and its rate
 
 
 def _rotation(angle: float) -> np.ndarray:
@@ -440,7 +446,9 @@ class NavigationFilter:
         self.origin = origin
         self.config = config if config is not None else NavigationConfig()
         c = self.config
-        self.dim = 8 if c.wave_filter else 6
+        self._nomoto = c.nomoto_k_per_s > 0 and c.nomoto_t_s > 0
+        self.dim = (8 if c.wave_filter else 6) + (1 if self._nomoto else 0)
+        self._b = self.dim - 1  # the rudder offset's index (with the rudder model)
         self._sig = {"position_m": max(c.gnss_position_noise_m, _FLOOR["position_m"]),
                      "sog_mps": max(c.gnss_sog_noise_mps, _FLOOR["sog_mps"]),
                      "cog_rad": max(math.radians(c.gnss_cog_noise_deg), _FLOOR["cog_rad"]),
@@ -493,8 +501,8 @@ class NavigationFilter:
             c = self.config
             w0 = 2.0 * math.pi / self.wave_period_s
             a = np.array([[0.0, 1.0], [-w0 * w0, -2.0 * c.wave_damping * w0]])
-            # var(psi_w) = Kw^2 / (4 lambda w0) for unit white noise: Kw from the expected wave heading RMS
-            kw = math.radians(c.wave_heading_sigma_deg) * math.sqrt(4.0 * c.wave_damping * w0)
+            # var(psi_w) = Kw^2 / (4 lambda w0^3) for unit white noise: Kw from the expected wave heading RMS
+            kw = math.radians(c.wave_heading_sigma_deg) * math.sqrt(4.0 * c.wave_damping * w0 ** 3)
             if len(self._wave_cache) > 256:
                 self._wave_cache.clear()
             from filterpy.common import van_loan_discretization
@@ -511,10 +519,10 @@ class NavigationFilter:
                 self._yaw_cache.clear()
             from filterpy.common import Q_discrete_white_noise
 
-            q = self._yaw_cache[key] = Q_discrete_white_noise(2, dt, math.radians(self.config.yaw_accel_noise_degps2) ** 2)
+            q = self._yaw_cache[key] = Q_discrete_white_noise(2, dt, 1.0)
         return q
 
-    def _predict(self, dt: float) -> None:
+    def _predict(self, dt: float, rudder_rad: float | None = None) -> None:
         c, x = self.config, self.kf.x
         r = float(x[_R])
         speed = math.hypot(float(x[_U]), float(x[_VG]))
@@ -532,17 +540,26 @@ class NavigationFilter:
         g[2:4, :] = np.eye(2) * dt
         q = np.zeros((self.dim, self.dim))
         q[0:4, 0:4] = g @ np.diag([sa_along ** 2, sa_across ** 2]) @ g.T
-        q[_PSI:_R + 1, _PSI:_R + 1] = self._yaw_noise(dt)
+        q[_PSI:_R + 1, _PSI:_R + 1] = self._yaw_noise(dt) * math.radians(c.yaw_accel_noise_degps2) ** 2
+        u = None
+        if self._nomoto:
+            # Nomoto's first-order yaw model: r' = (K (delta + b) - r) / T, b a slowly varying rudder
+            # offset (a steady yaw moment: wind, current, trim); the rudder's turn is predicted, not
+            # left to the random walk, so a wave filter does not take it for waves
+            k, tn = c.nomoto_k_per_s, c.nomoto_t_s
+            f[_R, _R] = 1.0 - dt / tn
+            f[_R, self._b] = k * dt / tn
+            q[self._b, self._b] = math.radians(c.rudder_offset_noise_deg) ** 2 * dt
+            if rudder_rad is not None:
+                u = np.zeros(self.dim)
+                u[_R] = k * dt / tn * rudder_rad
         if c.wave_filter:
             fw, qw = self._wave_block(dt)
-            f[_XI:, _XI:] = fw
-            q[_XI:, _XI:] = qw
+            f[_PSIW:_RW + 1, _PSIW:_RW + 1] = fw
+            q[_PSIW:_RW + 1, _PSIW:_RW + 1] = qw
         self.kf.predict(F=f, Q=q)
-
-    def _wave_rate_row(self) -> np.ndarray:
-        """d(psi_w)/dt in the state: -w0^2 xi - 2 lambda w0 psi_w."""
-        w0 = 2.0 * math.pi / self.wave_period_s
-        return np.array([-w0 * w0, -2.0 * self.config.wave_damping * w0])
+        if u is not None:
+            self.kf.x = self.kf.x + u
 
     def _start(self, t, north, east, psi, r, vel) -> None:
         s = self._sig
@@ -561,10 +578,12 @@ class NavigationFilter:
             p[_U, _U] = p[_VG, _VG] = 10.0 ** 2
         p[_PSI, _PSI] = s["heading_rad"] ** 2
         p[_R, _R] = s["yaw_rate_radps"] ** 2 if r is not None else math.radians(1.0) ** 2
+        if self._nomoto:
+            p[self._b, self._b] = math.radians(2.0) ** 2
         if self.config.wave_filter:
             sw = math.radians(self.config.wave_heading_sigma_deg)
-            p[_XI, _XI] = (sw * self.wave_period_s / (2 * math.pi)) ** 2
             p[_PSIW, _PSIW] = sw ** 2
+            p[_RW, _RW] = (sw * 2 * math.pi / self.wave_period_s) ** 2
         kf.x, kf.P = x, p
         self.kf, self._t = kf, t
 
@@ -596,7 +615,7 @@ class NavigationFilter:
             h = np.zeros(self.dim)
             h[_R] = 1.0
             if self.config.wave_filter:
-                h[_XI:] = self._wave_rate_row()
+                h[_RW] = 1.0
             rows.append(h)
             z.append(rot)
             var.append(self._sig["yaw_rate_radps"] ** 2)
@@ -699,7 +718,7 @@ class NavigationFilter:
         else:
             dt = t - self._t
             if dt > 0:
-                self._predict(dt)
+                self._predict(dt, _finite_or_none(meas.rudder_rad))
                 self._t = t
             rows, z, var = [], [], []
             if heading_t > self._heading_t:  # a stale heading repeated adds nothing
