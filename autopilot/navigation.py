@@ -1,21 +1,26 @@
 """Navigation input of the autopilot: what arrives from the sensors (`Measurements`), the state the
 guidance and control laws consume (`NavState`), and the two estimators between them.
 
-`NavigationFilter` (`[navigation] filter = "kalman"`, opt-in for now) is a linear Kalman filter
+`NavigationFilter` (`[navigation] filter = "kalman"`, chosen with declared sensor noise) is a linear Kalman filter
 (filterpy's `KalmanFilter`, numpy/scipy for the discretisation) on the local NED frame
 (`hil.wire.geodesy.to_local` about the route's geodetic origin). State:
 
     north, east (m); ground velocity along the heading u_g and across it v_g (m/s, + starboard);
-    heading psi (rad); yaw rate r (rad/s) [+ the wave-frequency heading xi, psi_w with `wave_filter`]
+    heading psi (rad); yaw rate r (rad/s) [+ the wave-frequency heading psi_w and its rate r_w with
+    `wave_filter`] [+ a rudder offset b with the rudder model]
 
 - Prediction every tick: p += R(psi) (u_g, v_g) dt; u_g, v_g random walks (a turning ship's ground
   velocity turns with its heading, so the gyro, not the COG, gives its direction; their process
   noise grows with the turn rate, when sideslip builds up and the speed drops); psi += r dt; r a
-  random walk; the wave part is Fossen's linear wave-response model (Handbook of Marine Craft
-  Hydrodynamics and Motion Control, 2011, sec. 8.2.5 and 11.3.6): xi' = psi_w,
-  psi_w' = -w0^2 xi - 2 lambda w0 psi_w + w, a second-order shaping filter at the encounter
-  frequency w0, discretised by van Loan's method.
-- Updates, each sensor at its own rate: heading (psi + psi_w) and rate of turn (r + psi_w') every
+  random walk, or, with the rudder model (`nomoto_k_per_s`, `nomoto_t_s` declared), Nomoto's
+  first-order model r' = (K (delta + b) - r) / T driven by the measured rudder angle, b a slow
+  random walk (`rudder_offset_noise_deg`): the rudder's own turn is predicted, so the wave part
+  cannot take it. The wave part is Fossen's linear wave-response model (Handbook of Marine Craft
+  Hydrodynamics and Motion Control, 2011, sec. 8.2.5 and 11.3.6) as a damped oscillator at the
+  encounter frequency w0: psi_w' = r_w, r_w' = -w0^2 psi_w - 2 lambda w0 r_w + Kw w (the heading
+  a second-order resonance of white noise, so the wave yaw rate r_w is a smooth state the rate
+  sensor measures), discretised by van Loan's method.
+- Updates, each sensor at its own rate: heading (psi + psi_w) and rate of turn (r + r_w) every
   tick; GNSS position and SOG/COG when a new fix arrives (`fix_t` advances, or every tick when
   `fix_t` is None). A fix is `age = t - fix_t + gnss_latency_s` old when used: its measurement
   model is p(t - age) = p(t) - v age (and the velocity rotated back by r age), so latency costs no
@@ -40,7 +45,7 @@ guidance and control laws consume (`NavState`), and the two estimators between t
 - Alerts are `autopilot.alarms.AlertEvent`s (`gnss_rejected`), taken by `Autopilot.step` into
   `Setpoints.alerts` with the supervisor's.
 
-`NavigationEstimator` (`filter = "lowpass"`, the default) is the earlier pass-through:
+`NavigationEstimator` (`filter = "lowpass"`, the default, for ideal sensors) is the pass-through:
 
 - position: the last fix, carried forward to the tick time with the ground velocity (dead
   reckoning over one fix interval; over longer while the fixes are gone, when `autopilot.alarms`
@@ -360,8 +365,8 @@ class NavigationConfig:
     """The autopilot's declared sensor noise (1 sigma, the units in the names) and filter settings:
     the `[navigation]` table of the autopilot's TOML and of a scenario. Zero noise means ideal."""
 
-    # the low-pass stays the default until the Kalman filter's tuning meets the noisy-sensor goals
-    # without moving the ideal-sensor results (docs/control.md): opt in with filter = "kalman"
+    # the low-pass stays the default so that undeclared (ideal) runs are unchanged to the bit; a
+    # file that declares its sensors' noise chooses filter = "kalman" (docs/control.md)
     filter: str = "lowpass"  # "kalman" (NavigationFilter) or "lowpass" (NavigationEstimator)
     gnss_position_noise_m: float = 0.0
     gnss_sog_noise_mps: float = 0.0
