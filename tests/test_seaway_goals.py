@@ -42,37 +42,30 @@ def metrics_of(path):
     return run_in_process(load_scenario(path)).metrics
 
 
-def test_typical_sensors_calm():
-    m = metrics_of(SCENARIOS / "seed_route_typical.toml")
-    print({k: m[k] for k in ("max_turn_overshoot_m", "rms_xte_settled_m", "rudder_reversals_per_min")})
-    assert m["reached"]
-    assert m["max_turn_overshoot_m"] < 0.5 * LPP
-    assert m["rms_xte_settled_m"] < 2.0
-    assert m["rudder_reversals_per_min"] < 3.0
+# the goals table's rows on the seed route: scenario, settled RMS XTE bound (m), reversals bound (/min);
+# every row: the route completed and the turn overshoot below half a ship length
+ROWS = {"typical, calm": ("seed_route_typical.toml", 2.0, 3.0),
+        "poor, calm": ("seed_route_poor.toml", 5.0, 4.0),
+        "typical, Hs 2.5 m Tp 9 s from 45 deg off the bow": ("seed_route_seaway.toml", 5.0, 6.0)}
 
 
-def test_poor_sensors_calm():
-    m = metrics_of(SCENARIOS / "seed_route_poor.toml")
-    print({k: m[k] for k in ("max_turn_overshoot_m", "rms_xte_settled_m", "rudder_reversals_per_min")})
-    assert m["reached"]
-    assert m["max_turn_overshoot_m"] < 0.5 * LPP
-    assert m["rms_xte_settled_m"] < 5.0
-    assert m["rudder_reversals_per_min"] < 4.0
-
-
-def test_typical_sensors_in_a_seaway():
-    scenario = load_scenario(SCENARIOS / "seed_route_seaway.toml")
-    w = scenario.environment.waves
-    assert (w.hs_m, w.tp_s) == (2.5, 9.0) and scenario.sensors["preset"] == "typical"
+@pytest.mark.parametrize("row", list(ROWS))
+def test_goals_row(row):
+    name, rms_bound, reversals_bound = ROWS[row]
+    scenario = load_scenario(SCENARIOS / name)
+    assert scenario.sensors["preset"] in ("typical", "poor")
     run = run_in_process(scenario)
     m = run.metrics
-    print({k: m[k] for k in ("max_turn_overshoot_m", "rms_xte_settled_m", "rudder_reversals_per_min")})
+    print(row, {k: m[k] for k in ("max_turn_overshoot_m", "rms_xte_settled_m", "rudder_reversals_per_min")})
     assert m["reached"]
     assert m["max_turn_overshoot_m"] < 0.5 * LPP
-    assert m["rms_xte_settled_m"] < 5.0
-    assert m["rudder_reversals_per_min"] < 6.0
-    # the sea is there: the sensors' heading carries the wave-frequency yaw
-    assert float(np.std([r["wave_heading_deg"] for r in run.rows])) > 0.1
+    assert m["rms_xte_settled_m"] < rms_bound
+    assert m["rudder_reversals_per_min"] < reversals_bound
+    if scenario.environment.waves is not None:
+        w = scenario.environment.waves
+        assert (w.hs_m, w.tp_s) == (2.5, 9.0)
+        # the sea is there: the sensors' heading carries the wave-frequency yaw
+        assert float(np.std([r["wave_heading_deg"] for r in run.rows])) > 0.1
 
 
 @pytest.mark.parametrize("controller", ["smc", "ilos"])
