@@ -10,7 +10,7 @@ The pytest plugin (`hil.pytest_plugin`, fixtures ``shiphil_plant``, ``shiphil_bu
     bus = private_bus_spec("udp_multicast")          # or "socketcan:vcan0" on a bench
     with BusProbe(bus) as probe, Plant("seed_route.toml", bus=bus, mode="realtime",
                                        device_address=0x30, out_dir="out/dut") as plant:
-        probe.wait_for(127250, source=plant.plant_address)   # the gyro is on the bus
+        probe.wait_for(127250, source=plant.addresses["gyro"])  # the gyro is on the bus
         probe.send({"rudder_order": 0.1}, source=0x30)       # an order as the device would send it
         plant.run_until(t_s=60)
         print(plant.metrics()["max_abs_xte_m"])
@@ -45,6 +45,7 @@ from hil.wire.bus import open_bus
 from hil.wire.codecs import nmea2000 as n2k
 from hil.wire.codecs.can import CanProfile, DecodedFrame
 from hil.wire.errors import UserError
+from hil.wire.node import PLANT_ADDRESS, plant_device_addresses
 
 __all__ = ["BusProbe", "Plant", "SeenFrame", "find_scenario", "private_bus_spec", "replay_log", "MODES"]
 
@@ -252,7 +253,9 @@ class Plant:
         self.orders = orders
         self.can_profile = can_profile
         self.start_timeout_s = start_timeout_s
-        self.plant_address = 0x10
+        self.plant_address = PLANT_ADDRESS  # the steering gear's, the plant's own
+        # the plant's devices, key -> source address (docs/protocol.md, device map): steering, gyro, gnss, engine
+        self.addresses = plant_device_addresses()
         self.mavlink_port: int | None = None
         self.bus: BusProbe | None = None  # the pytest fixture opens one on the plant's bus before it starts
         self.t_s = 0.0          # the plant's simulated time, from its PROGRESS lines

@@ -84,8 +84,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MAVLink 2 signing on the HIL link: FILE holds a passphrase, the key is its SHA-256 (the "
                         "autopilot's --signing-key file); every message sent is signed, and orders unsigned, "
                         "wrongly signed or replayed are refused and counted (docs/protocol.md)")
+    p.add_argument("--device-address", type=device_address_arg, action="append", default=[], metavar="KEY=ADDR",
+                   help="move one of the plant's other devices (gyro 0x12, gnss 0x14, compass 0x13: docs/protocol.md, "
+                        "device map) to ADDR; repeatable")
     add_runtime_arguments(p)
     return p
+
+
+def device_address_arg(text: str) -> tuple[str, int]:
+    """``KEY=ADDR`` of --device-address: a device key and an address 0..253."""
+    key, sep, value = text.partition("=")
+    if not sep or key not in ("gyro", "gnss", "compass"):
+        raise argparse.ArgumentTypeError(f"expected gyro=ADDR, gnss=ADDR or compass=ADDR, got {text!r}")
+    return key, nmea_address(value)
 
 
 def main(argv=None) -> int:
@@ -124,6 +135,7 @@ def main(argv=None) -> int:
         plant_address=PLANT_ADDRESS if args.address is None else args.address,
         autopilot_address=AUTOPILOT_ADDRESS if args.autopilot_address is None else args.autopilot_address,
         engine_address=ENGINE_ADDRESS if args.engine_address is None else args.engine_address,
+        device_addresses=dict(args.device_address),
         can_rates=dict(args.can_rate),
         profile_costs=args.profile_costs, fault_crash_at_s=args.fault_crash_at,
         spin_polls=args.spin_polls, rehearse_s=rehearsal_lead(args), wait_peer=not args.no_wait_peer, checkpoint=args.checkpoint or args.resume, resume=args.resume, signing_key=signing_key,

@@ -12,6 +12,12 @@ standby: 127245 with the angle order not available, or HIL_ACTUATOR_CONTROLS wit
 clear) hands the rudder to the helm (`scenario_plant.helm_rudder`: the scenario's `[[helm]]`,
 midships without one); the RPM stays at the last order (TSC1's requested speed not available).
 
+On CAN the plant is the devices of a real bus (`hil.wire.node.PLANT_DEVICES`, docs/protocol.md "Device
+map"), each with its own ISO NAME, address and address claim, all on the plant's one bus: the steering
+gear (127245 rudder position, the plant's own address ``--address``), the gyro (127250, 127251), the
+GNSS receiver (129025, 129026) and the J1939 engine controller at the address TSC1 goes to
+(``--engine-address``; EEC1 and 127488); ``--device-address KEY=ADDR`` moves the others.
+
 Clock modes (`hil.wire.clock`), one loop:
 
 - lockstep: the tick's frames go out CAN first, MAVLink last, HIL_STATE_QUATERNION (stamped with the
@@ -90,11 +96,10 @@ from hil.wire.clock import make_clock
 from hil.wire.realtime import IdleCollector, kernel_receive_wall
 from hil.wire.timing import timing_summary
 from hil.wire.codecs import mavlink as mav
-from hil.wire.codecs import nmea2000 as n2k
 from hil.wire.errors import UserError
 from hil.wire.links import UNSIGNED_ALLOWED
-from hil.wire.node import (AUTOPILOT_ADDRESS, ENGINE_ADDRESS, PLANT_ADDRESS, PLANT_COMPONENT, PLANT_SCHEDULED_PGNS,
-                           WireNode, device_name, pgn_schedule)
+from hil.wire.node import (AUTOPILOT_ADDRESS, ENGINE_ADDRESS, PLANT_ADDRESS, PLANT_COMPONENT, PLANT_DEVICES,
+                           PLANT_SCHEDULED_PGNS, WireNode, pgn_schedule, plant_device_addresses)
 from hil.wire.process import PhaseTimer, spin_polls_for
 from hil.wire.logs import CandumpWriter, TlogWriter
 from hil.wire.records import append_states_csv, read_states_csv, write_states_csv
@@ -169,6 +174,7 @@ class EmulatorOptions:
     plant_address: int = PLANT_ADDRESS
     autopilot_address: int = AUTOPILOT_ADDRESS
     engine_address: int = ENGINE_ADDRESS  # the emulated J1939 engine controller, where TSC1 orders come to
+    device_addresses: dict = field(default_factory=dict)  # the other devices' addresses, key -> address (--device-address)
     can_rates: dict = field(default_factory=dict)  # PGN -> Hz over the defaults (--can-rate)
     profile_costs: bool = False
     fault_crash_at_s: float | None = None
@@ -196,9 +202,10 @@ class PlantEmulator:
         self.waves = waves_of(scenario, self.ship)
         self.clock = make_clock(options.mode, options.speed if options.mode == "accelerated" else None)
         self.spin_polls = spin_polls_for(options.spin_polls, self.clock.lockstep)
-        if options.engine_address == options.plant_address:
-            raise UserError(f"the engine controller's address {options.engine_address:#04x} is the "
-                            "plant's own; give --engine-address another")
+        # one node per device (hil.wire.node.PLANT_DEVICES), each at its own address
+        self.addresses = plant_device_addresses({"steering": options.plant_address, "engine": options.engine_address,
+                                                 **options.device_addresses})
+        self.device_keys = tuple(d.key for d in PLANT_DEVICES if d.key != "compass")
         self.schedule = pgn_schedule(PLANT_SCHEDULED_PGNS, options.can_rates,
                                      1.0 / scenario.control_period_s)
         self.rudder_limit = self.ship.rudder_limit
@@ -243,16 +250,16 @@ class PlantEmulator:
         out = pathlib.Path(self.opt.out_dir)
         out.mkdir(parents=True, exist_ok=True)
         # An NMEA 2000 device claims its address at power-up and answers ISO requests for the claim.
-        # The plant is two devices: the steering gear with the sensors (NAME: rudder, class steering)
-        # and the J1939 engine controller the TSC1 speed orders go to (NAME: engine, class propulsion).
-        plant = n2k.AddressClaimer(device_name(self.opt.plant_address, n2k.DEVICE_FUNCTION_RUDDER),
-                                   self.opt.plant_address)
-        engine = n2k.AddressClaimer(device_name(self.opt.engine_address, n2k.DEVICE_FUNCTION_ENGINE,
-                                                n2k.DEVICE_CLASS_PROPULSION), self.opt.engine_address)
+        # The plant is the devices of a real bus, each with its own NAME and address (module doc):
+        # the steering gear first (the plant's own), the gyro, the GNSS receiver and the J1939
+        # engine controller the TSC1 speed orders go to; they share the one bus.
+        by_key = {d.key: d for d in PLANT_DEVICES}
+        self.devices = {key: by_key[key].claimer(self.addresses[key]) for key in self.device_keys}
         key = self.opt.signing_key
         node = WireNode.open("plant-emulator", bus=self.opt.bus, mavlink_url=self.opt.mavlink_url,
                              signing=None if key is None else {"signing_key": key, "allow_unsigned": UNSIGNED_ALLOWED},
-                             component=PLANT_COMPONENT, can_profile=self.opt.can_profile, devices=[plant, engine],
+                             component=PLANT_COMPONENT, can_profile=self.opt.can_profile,
+                             devices=list(self.devices.values()),
                              stats=self.stats, costs=self.costs, accept_sources=(self.opt.autopilot_address,),
                              spin_polls=self.spin_polls, schedule=self.schedule)
         node.on_can, node.on_mav = self._handle_can, self._handle_mav
@@ -383,18 +390,19 @@ class PlantEmulator:
         heading_frames: list = []
         frames: list = []
         packets: list = []
+        encode, devices = self.node.encode, self.devices  # each reading from the device that makes it
         if "rudder" in by:
-            self.node.encode({"rudder_position": by["rudder"]["rudder_rad"]}, frames, t=t)
+            encode({"rudder_position": by["rudder"]["rudder_rad"]}, frames, t=t, device=devices["steering"])
         if "shaft" in by:
-            self.node.encode({"rpm": by["shaft"]["rpm"]}, frames, t=t)
+            encode({"rpm": by["shaft"]["rpm"]}, frames, t=t, device=devices["engine"])
         if gnss_latlon is not None:
             g = by["gnss"]
-            self.node.encode({"lat": gnss_latlon[0], "lon": gnss_latlon[1]}, frames, t=t)
-            self.node.encode({"cog": g["cog_rad"], "sog": g["sog_mps"]}, frames, t=t)
+            encode({"lat": gnss_latlon[0], "lon": gnss_latlon[1]}, frames, t=t, device=devices["gnss"])
+            encode({"cog": g["cog_rad"], "sog": g["sog_mps"]}, frames, t=t, device=devices["gnss"])
         if "heading" in by:
             h = by["heading"]
-            self.node.encode({"yaw_rate": h["yaw_rate_radps"]}, heading_frames, t=t)
-            self.node.encode({"heading": h["heading_rad"]}, heading_frames, t=t)
+            encode({"yaw_rate": h["yaw_rate_radps"]}, heading_frames, t=t, device=devices["gyro"])
+            encode({"heading": h["heading_rad"]}, heading_frames, t=t, device=devices["gyro"])
         if "shaft" in by:
             self._pack_mav(mav.raw_rpm(mav.ShaftSpeed(rpm=by["shaft"]["rpm"])), packets)
         if gnss_latlon is not None:

@@ -19,6 +19,7 @@ from hil.wire.bus import open_bus
 from hil.cli import main as hil_main
 from hil.wire.codecs.can import CanProfile
 from hil.wire.errors import ConfigError, UserError, WireSetupError
+from hil.wire.node import PLANT_SOURCE
 from hil.bench.runner import free_udp6_port, run_over_wire, wire_config
 from hil.wire.scenario import load_scenario
 from plant_emulator.sensors import sensor_config
@@ -181,7 +182,7 @@ def test_autopilot_sends_midships_when_the_heading_is_lost_and_stays_in_standby_
         while time.monotonic() < end:
             for values in ({"lat": lat0, "lon": lon0}, {"cog": 0.8, "sog": 7.0}, {"yaw_rate": 0.0},
                            {"heading": 0.8}):
-                for frame in profile.encode(values, 0x10):
+                for frame in profile.encode(values, PLANT_SOURCE[next(iter(values))]):  # from its device
                     bus.send(frame)
             last_heading.append(time.monotonic())
             time.sleep(0.1)
@@ -244,7 +245,7 @@ def test_autopilot_alerts_when_the_position_is_lost_steers_on_dead_reckoning_and
         while time.monotonic() < end:
             sent = ({"lat": lat0, "lon": lon0}, {"cog": 0.8, "sog": 7.0}) if with_position else ()
             for values in sent + ({"yaw_rate": 0.0}, {"heading": 0.8}):
-                for frame in profile.encode(values, 0x10):
+                for frame in profile.encode(values, PLANT_SOURCE[next(iter(values))]):  # from its device
                     bus.send(frame)
             until = time.monotonic() + 0.1
             while time.monotonic() < until:

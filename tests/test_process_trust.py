@@ -13,7 +13,7 @@ import cantools
 from hil.testing import BusProbe, Plant, private_bus_spec
 from hil.wire.codecs import nmea2000 as n2k
 
-PLANT, INTRUDER = 0x10, 0x11
+GYRO, INTRUDER = 0x12, 0x11  # the plant's gyro (docs/protocol.md, device map) and a device nobody named
 DBC = cantools.database.load_file(str(__import__("pathlib").Path(__file__).resolve().parents[1]
                                       / "hil" / "wire" / "dbc" / "nmea2000_shiphil.dbc"))
 
@@ -36,7 +36,7 @@ def test_autopilot_ignores_untrusted_position_and_heading(tmp_path):
             for _ in range(40):  # 4 s of wall time, 40 s simulated: 500 m off, 90 deg off, each 10 Hz
                 probe.send({"lat": 38.805, "lon": 122.005}, source=INTRUDER)
                 probe.send({"heading": math.radians(120.0)}, source=INTRUDER)
-                probe.send_frame(magnetic_heading_frame(PLANT, math.radians(120.0)))
+                probe.send_frame(magnetic_heading_frame(GYRO, math.radians(120.0)))
                 time.sleep(0.1)
             plant.run_until(t_s=60)
         finally:

@@ -20,6 +20,7 @@ from hil.wire.realtime import CPU_LATENCY_DEVICE, current_cpu_latency_us
 from hil.bench.closed_loop import run_in_process
 from hil.wire.codecs.can import DBC_DIR
 from hil.wire.logs import read_candump, read_tlog
+from hil.wire.node import GNSS_ADDRESS
 from hil.wire.records import read_states_csv
 from hil.bench.report import states_from_logs
 from hil.bench.runner import run_over_wire
@@ -201,7 +202,7 @@ def test_every_tsc1_goes_to_the_engine_controller_and_the_rates_hold_on_the_bus(
     assert abs(len(xte) - duration) <= 2 and min(b - a for a, b in zip(xte, xte[1:])) >= 1.0 - 1e-3
     track_starts = [f for f in frames if n2k.parse_id(f.arbitration_id).pgn == 127237 and f.data[0] & 0x1F == 0]
     assert abs(len(track_starts) - duration) <= 2  # a fast packet's first frame has index 0
-    assert abs(len(by_pgn[(129026, 0x10)]) - len(by_pgn[(129025, 0x10)])) <= 1
+    assert abs(len(by_pgn[(129026, GNSS_ADDRESS)]) - len(by_pgn[(129025, GNSS_ADDRESS)])) <= 1
 
 
 def test_realtime_smoke_orders_flow_and_states_advance(tmp_path):
@@ -369,12 +370,23 @@ def test_both_programs_claim_their_nmea2000_address_on_the_bus(lockstep_runs):
         can_id = n2k.parse_id(frame.arbitration_id)
         if can_id.pgn == n2k.PGN_ADDRESS_CLAIM:
             claims[can_id.source] = n2k.IsoName.from_bytes(bytes(frame.data))
-    assert set(claims) == {0x00, 0x10, 0x20}
-    assert claims[0x10].device_function == n2k.DEVICE_FUNCTION_RUDDER      # the plant plays the gear
-    assert claims[0x20].device_function == n2k.DEVICE_FUNCTION_AUTOPILOT
-    # and the J1939 engine controller the TSC1 orders go to, with a NAME of its own
-    assert (claims[0x00].device_function, claims[0x00].device_class) == (140, 50)  # engine, propulsion
-    assert len({name.to_int() for name in claims.values()}) == 3
+    # the plant is the devices of a real bus, each with its own NAME and address (docs/protocol.md)
+    assert set(claims) == {0x00, 0x10, 0x12, 0x14, 0x20}
+    functions = {address: (name.device_class, name.device_function) for address, name in claims.items()}
+    assert functions == {0x10: (40, 155),   # the steering gear: steering, rudder
+                         0x12: (60, 140),   # the gyro: navigation, ownship attitude
+                         0x14: (60, 145),   # the GNSS receiver: navigation, ownship position (GNSS)
+                         0x00: (50, 140),   # the J1939 engine controller the TSC1 orders go to: propulsion, engine
+                         0x20: (40, 150)}   # the autopilot: steering, autopilot
+    assert len({name.to_int() for name in claims.values()}) == 5
+    # each device sends its own PGNs from its own address, and nothing else of the plant's
+    sent: dict = {}
+    for frame in read_candump(lockstep_runs["tmp"] / "a" / "can.log"):
+        can_id = n2k.parse_id(frame.arbitration_id)
+        if can_id.pgn not in (n2k.PGN_ADDRESS_CLAIM, n2k.PGN_ISO_REQUEST):
+            sent.setdefault(can_id.source, set()).add(can_id.pgn)
+    assert sent[0x12] == {127250, 127251} and sent[0x14] == {129025, 129026}
+    assert sent[0x00] == {127488, 61444} and sent[0x10] == {127245}  # the engine: 127488 and EEC1
 
 
 def test_answer_samples_take_the_kernel_arrival_and_fall_back_to_the_parse_time():

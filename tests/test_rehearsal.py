@@ -21,13 +21,14 @@ from hil.wire.bus import open_bus
 from hil.bench.closed_loop import autopilot_config_from_scenario
 from hil.wire.codecs import mavlink as mav
 from hil.wire.codecs.can import CanProfile
-from hil.wire.node import AUTOPILOT_COMPONENT, PLANT_ADDRESS
+from hil.wire.node import AUTOPILOT_COMPONENT, PLANT_SOURCE
 from hil.wire.process import LOCKSTEP_SPIN_POLLS, spin_polls_for
 from hil.wire.scenario import load_scenario
 from plant_emulator.emulator import EmulatorOptions, PlantEmulator
 
 SEED = "scenarios/seed_route.toml"
-PLANT = PLANT_ADDRESS  # the sensors' source the autopilot's [sources] trusts (autopilot_config_from_scenario)
+# each sensor's source as the autopilot's [sources] trusts it (autopilot_config_from_scenario): the plant's devices
+GNSS, GYRO = PLANT_SOURCE["lat"], PLANT_SOURCE["heading"]
 
 
 def free_udp_port() -> int:
@@ -51,10 +52,10 @@ def sensor_frames(profile, k: int) -> list:
     heading = math.radians(30.0 + 8.0 * math.sin(0.05 * k))
     lat = 38.80 + 7.0 * t * math.cos(heading) / 111_000.0
     lon = 122.00 + 7.0 * t * math.sin(heading) / 86_500.0
-    return (profile.encode({"lat": lat, "lon": lon}, PLANT)
-            + profile.encode({"cog": heading, "sog": 7.0}, PLANT)
-            + profile.encode({"yaw_rate": math.radians(0.4 * math.cos(0.05 * k))}, PLANT)
-            + profile.encode({"heading": heading}, PLANT))
+    return (profile.encode({"lat": lat, "lon": lon}, GNSS)
+            + profile.encode({"cog": heading, "sog": 7.0}, GNSS)
+            + profile.encode({"yaw_rate": math.radians(0.4 * math.cos(0.05 * k))}, GYRO)
+            + profile.encode({"heading": heading}, GYRO))
 
 
 @contextlib.contextmanager
@@ -192,7 +193,7 @@ def test_plant_rehearsal_sends_nothing_and_keeps_its_orders_and_counters(tmp_pat
         plant._answer_packet = codec.pack(mav.hil_actuator_controls(
             mav.ActuatorOrders(t=1.0, rudder_order_rad=0.0, rpm_order=10.0, armed=True, lockstep=False),
             plant.rudder_limit, plant.rpm_max))
-        heading_frames = profile.encode({"heading": 0.5}, PLANT)
+        heading_frames = profile.encode({"heading": 0.5}, GYRO)
         before = (dict(plant.stats), dict(plant.profile.stats), plant.rudder_order, plant.can_rpm_order)
         plant.rehearse(heading_frames)
         plant.rehearse(())  # the answer's part alone, as right after the readings are sent

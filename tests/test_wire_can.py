@@ -45,12 +45,16 @@ VECTORS = [
 ]
 
 
+# the frames a vector's signals go out on besides its own: the engine answers shaft speed in J1939
+# EEC1 too (PGN 61444, 0.125 rpm per bit: 100 rpm = 0x0320 in bytes 3-4)
+ALSO_SENT = {0x09F20022: [(0x0CF00422, "FFFFFF2003FFFFFF")]}
+
+
 @pytest.mark.parametrize("signals, source, can_id, data", VECTORS)
 def test_encode_known_vector(profile, signals, source, can_id, data):
-    msg = only(profile.encode(signals, source_address=source))
-    assert msg.is_extended_id
-    assert msg.arbitration_id == can_id
-    assert bytes(msg.data).hex().upper() == data
+    frames = profile.encode(signals, source_address=source)
+    assert all(msg.is_extended_id for msg in frames)
+    assert [(msg.arbitration_id, bytes(msg.data).hex().upper()) for msg in frames] == [(can_id, data)] + ALSO_SENT.get(can_id, [])
 
 
 @pytest.mark.parametrize("signals, source, can_id, data", VECTORS)
@@ -159,8 +163,10 @@ def test_round_trip_within_half_a_step(name, data):
     value = data.draw(st.floats(min_value=lo, max_value=hi, allow_nan=False))
     frames = _PROFILE.encode({name: value}, source_address=0x42)
     decoded = None
-    for f in frames:
-        decoded = _PROFILE.decode(f) or decoded
+    for f in frames:  # the first message complete is the first field's (rpm goes in EEC1 after 127488)
+        decoded = _PROFILE.decode(f)
+        if decoded is not None:
+            break
     half = _PROFILE.resolution(name) / 2
     got = decoded[name]
     if name in ANGLES_0_2PI:
@@ -177,10 +183,12 @@ def test_out_of_range_is_clamped_never_wrapped(name, excess, below):
     lo, hi = prof.valid_range(name)
     step = prof.resolution(name)  # anything within half a step of the range rounds into it, not a clamp
     value = lo - step - excess * max(1.0, abs(lo)) if below else hi + step + excess * max(1.0, abs(hi))
-    values = prof.decode(only(prof.encode({name: value}, source_address=1)))
+    frames = prof.encode({name: value}, source_address=1)
+    assert len(frames) == (2 if name == "rpm" else 1)  # rpm: 127488, then EEC1 (its own range, clamped too)
+    values = prof.decode(frames[0])
     expected = lo if below else hi
     assert values[name] == pytest.approx(expected, abs=prof.resolution(name))
-    assert prof.stats["clamped"] == 1
+    assert prof.stats["clamped"] == len(frames)
 
 
 def test_negative_rpm_order_clamps_to_zero_for_unsigned_tsc1(profile):

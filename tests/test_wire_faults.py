@@ -11,8 +11,11 @@ import pytest
 
 from hil.wire.codecs import nmea2000 as n2k
 from hil.wire.errors import ConfigError
+from hil.wire.node import PLANT_DEVICES
 from plant_emulator.faults import parse_faults
 from plant_emulator.wire_faults import FLOOD_ID, WireFaults
+
+PLANT_DEVICE_ADDRESSES = tuple(d.address for d in PLANT_DEVICES)  # the plant's devices (docs/protocol.md)
 
 SEED_ROUTE = pathlib.Path(__file__).resolve().parents[1] / "scenarios" / "seed_route.toml"
 
@@ -160,7 +163,7 @@ def test_wire_faults_act_over_the_wire_in_lockstep(tmp_path):
     assert stats.get("wrong_dlc", 0) + stats.get("short_frame_padded", 0) >= injected["can_corrupt_length"]
     # can.log holds the frames as they went on the wire: the plant's, the flood's
     sent = [f for f in read_candump(out / "can.log") if f.is_extended_id
-            and n2k.parse_id(f.arbitration_id).source in (0x10, 0x00, 254)]
+            and n2k.parse_id(f.arbitration_id).source in (*PLANT_DEVICE_ADDRESSES, 254)]
     assert len(sent) >= plant["can_sent"]
     assert sum(f.arbitration_id == FLOOD_ID for f in sent) == injected["bus_flood"]
     # mavlink_loss: the tlog (what went on the wire) has about half the fixes in its window

@@ -95,13 +95,16 @@ def autopilot_config_from_scenario(scenario: Scenario, ship=None) -> AutopilotCo
 
 
 def bench_sources():
-    """Whom the bench's autopilot believes: the plant's sensors, steering gear and engine, all at the
-    plant's address (a field configuration names its own devices, docs/field.md)."""
-    from hil.wire.node import PLANT_ADDRESS
+    """Whom the bench's autopilot believes: each quantity from the plant's device that makes it, at
+    its default address (hil.wire.node.PLANT_DEVICES; a field configuration names its own devices,
+    docs/field.md): the gyro's heading and rate, the GNSS receiver's position, the steering gear's
+    rudder angle, the engine controller's shaft speed."""
+    from hil.wire.node import ENGINE_ADDRESS, GNSS_ADDRESS, GYRO_ADDRESS, PLANT_ADDRESS
 
     from autopilot.sources import source_policy_from_table
 
-    return source_policy_from_table({q: PLANT_ADDRESS for q in ("heading", "position", "rudder", "engine")})
+    return source_policy_from_table({"heading": GYRO_ADDRESS, "position": GNSS_ADDRESS, "rudder": PLANT_ADDRESS,
+                                     "engine": ENGINE_ADDRESS})
 
 
 class WireResolution:

@@ -33,6 +33,7 @@ import select
 import sys
 import time
 from collections import Counter
+from dataclasses import dataclass
 from typing import Callable, Iterable
 
 import can
@@ -48,10 +49,15 @@ from hil.wire.links import open_mavlink
 from hil.wire.process import PhaseTimer, StopRequested
 
 # ---------------------------------------------------------------------------------- identities
-PLANT_ADDRESS = 0x10       # NMEA 2000 source address of the plant's sensors and steering gear
+# The plant is the devices of a real bus, one NMEA 2000 / J1939 node each, with its own NAME, address
+# and address claim (`PLANT_DEVICES`, docs/protocol.md "Device map"); they share the plant's one bus.
+PLANT_ADDRESS = 0x10       # the plant's own device: the steering gear (rudder angle feedback, 127245)
+GYRO_ADDRESS = 0x12        # the heading sensor (gyro): 127250 true heading, 127251 rate of turn
+COMPASS_ADDRESS = 0x13     # the optional magnetic compass: 127250 magnetic, with deviation and variation
+GNSS_ADDRESS = 0x14        # the GNSS receiver: 129025 position, 129026 COG & SOG
 AUTOPILOT_ADDRESS = 0x20   # the autopilot's address (the plant accepts orders from it only)
 ENGINE_ADDRESS = 0x00      # the plant's J1939 engine controller (J1939's preferred address of engine #1),
-#                            where the autopilot's TSC1 speed orders go
+#                            where the autopilot's TSC1 speed orders go; it answers with EEC1 and 127488
 MAV_SYSTEM = 1             # both programs are components of one vehicle
 AUTOPILOT_COMPONENT = mav.mavlink2.MAV_COMP_ID_AUTOPILOT1
 PLANT_COMPONENT = 220      # the simulator side (pymavlink names 220 MAV_COMP_ID_GPS); configurable everywhere
@@ -134,6 +140,63 @@ def device_name(address: int, device_function: int, device_class: int = n2k.DEVI
     """The ISO NAME of a bench device preferring `address`, with its NMEA 2000 function and class."""
     return n2k.IsoName(unique_number=_NAME_UNIQUE_BASE + address, device_function=device_function,
                        device_class=device_class)
+
+
+@dataclass(frozen=True)
+class Device:
+    """One device the plant plays: its key (``--device-address KEY=ADDR``), default address, NMEA 2000
+    function and class, what it is (126996's model id), and the semantic signals it sends."""
+
+    key: str
+    address: int
+    function: int
+    device_class: int
+    model: str
+    signals: tuple
+
+    def claimer(self, address: int | None = None) -> n2k.AddressClaimer:
+        """The address claimer of this device at `address` (default: its own), NAME from that address."""
+        address = self.address if address is None else address
+        return n2k.AddressClaimer(device_name(address, self.function, self.device_class), address)
+
+
+# The plant's devices, the plant's own (the steering gear) first. The compass is played only when the
+# scenario declares one (``[sensors.compass]``).
+PLANT_DEVICES: tuple[Device, ...] = (
+    Device("steering", PLANT_ADDRESS, n2k.DEVICE_FUNCTION_RUDDER, n2k.DEVICE_CLASS_STEERING,
+           "shiphil steering gear", ("rudder_position",)),
+    Device("gyro", GYRO_ADDRESS, n2k.DEVICE_FUNCTION_ATTITUDE, n2k.DEVICE_CLASS_NAVIGATION,
+           "shiphil gyro compass", ("heading", "yaw_rate")),
+    Device("gnss", GNSS_ADDRESS, n2k.DEVICE_FUNCTION_GNSS, n2k.DEVICE_CLASS_NAVIGATION,
+           "shiphil GNSS receiver", ("lat", "lon", "cog", "sog")),
+    Device("engine", ENGINE_ADDRESS, n2k.DEVICE_FUNCTION_ENGINE, n2k.DEVICE_CLASS_PROPULSION,
+           "shiphil engine controller", ("rpm",)),
+    Device("compass", COMPASS_ADDRESS, n2k.DEVICE_FUNCTION_HEADING_SENSOR, n2k.DEVICE_CLASS_STEERING,
+           "shiphil magnetic compass", ("heading",)),
+)
+PLANT_DEVICE_KEYS = tuple(d.key for d in PLANT_DEVICES)
+# semantic signal -> the default address of the plant device that sends it (the compass's heading aside)
+PLANT_SOURCE: dict[str, int] = {signal: d.address for d in PLANT_DEVICES if d.key != "compass" for signal in d.signals}
+AUTOPILOT_DEVICE = Device("autopilot", AUTOPILOT_ADDRESS, n2k.DEVICE_FUNCTION_AUTOPILOT, n2k.DEVICE_CLASS_STEERING,
+                          "shiphil track pilot", ())
+
+
+def plant_device_addresses(overrides: dict | None = None) -> dict[str, int]:
+    """Each plant device's address, key -> address: the defaults, then `overrides` (the plant's
+    ``--address``, ``--engine-address``, ``--device-address KEY=ADDR``). Two devices on one address,
+    or a key that names no device, is a UserError."""
+    addresses = {d.key: d.address for d in PLANT_DEVICES}
+    for key, address in (overrides or {}).items():
+        if key not in addresses:
+            raise UserError(f"--device-address {key}: no such device; expected one of {', '.join(PLANT_DEVICE_KEYS)}")
+        addresses[key] = int(address)
+    seen: dict[int, str] = {}
+    for key, address in addresses.items():
+        if address in seen:
+            raise UserError(f"the plant's {key} and {seen[address]} both at address {address:#04x}; give one "
+                            "another (--address, --engine-address, --device-address KEY=ADDR)")
+        seen[address] = key
+    return addresses
 
 
 class WireNode:
@@ -291,20 +354,22 @@ class WireNode:
 
     # ------------------------------------------------------------------ send
     def encode(self, values: dict, out: list, destination: int | None = None, t: float | None = None,
-               limits: dict | None = None) -> None:
-        """Append the frames carrying `values` from our address to `out` (`destination` for a PDU1
-        message, `limits` as `CanProfile.encode` takes them); with `t` (simulated s), nothing when
-        their PGN is not due on the schedule. A value the profile refuses (NaN, inf) is not sent,
-        said on stderr and counted ``encode_refused``. A device that holds no address (it lost a
-        contention and cannot move) must stay silent: nothing, counted ``no_address``."""
-        if not self.devices[0].claimed:
+               limits: dict | None = None, device: n2k.AddressClaimer | None = None) -> None:
+        """Append the frames carrying `values` from the address of `device` (one of ours; default the
+        program's own, the first) to `out` (`destination` for a PDU1 message, `limits` as
+        `CanProfile.encode` takes them); with `t` (simulated s), nothing when their PGN is not due on
+        the schedule. A value the profile refuses (NaN, inf) is not sent, said on stderr and counted
+        ``encode_refused``. A device that holds no address (it lost a contention and cannot move)
+        must stay silent: nothing, counted ``no_address``."""
+        device = self.devices[0] if device is None else device
+        if not device.claimed:
             self.stats["no_address"] += 1
             return
         if t is not None and self.schedule is not None and not all(self.schedule.due(pgn, t)
                                                                    for pgn in self._pgns_of(values)):
             return
         try:
-            out.extend(self.profile.encode(values, self.address, destination=destination, limits=limits))
+            out.extend(self.profile.encode(values, device.address, destination=destination, limits=limits))
         except CodecError as exc:
             self.stats["encode_refused"] += 1
             print(f"{self.program}: not sent ({exc})", file=sys.stderr)

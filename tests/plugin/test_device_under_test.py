@@ -11,26 +11,26 @@ import pytest
 from conftest import DBC, EXAMPLE
 
 DEVICE = 0x30
-PLANT = 0x10
+GEAR, GYRO, GNSS, ENGINE = 0x10, 0x12, 0x14, 0x00  # the plant's devices (docs/protocol.md, device map)
 
 
 def test_bus_fixture_sees_the_plant_and_moves_its_rudder(shiphil_plant, shiphil_bus, two_legs):
     plant = shiphil_plant(two_legs(duration=120), mode="accelerated", speed=10.0, device_address=DEVICE)
-    heading = shiphil_bus.wait_for(127250, source=PLANT, timeout_s=10)
+    heading = shiphil_bus.wait_for(127250, source=GYRO, timeout_s=10)
     assert math.degrees(heading.values["heading"]) == pytest.approx(26.56, abs=0.5)
-    assert shiphil_bus.wait_for(129025, source=PLANT).values["lat"] == pytest.approx(38.80, abs=0.01)
+    assert shiphil_bus.wait_for(129025, source=GNSS).values["lat"] == pytest.approx(38.80, abs=0.01)
     # an order from another address is not the device's: the gear does not move
     shiphil_bus.send({"rudder_order": math.radians(10.0)}, source=0x31)
-    stray = shiphil_bus.collect(127245, 1.0, source=PLANT)
+    stray = shiphil_bus.collect(127245, 1.0, source=GEAR)
     assert stray and max(abs(s.values["rudder_position"]) for s in stray) < math.radians(0.5)
     # the device's order: the gear moves towards 10 deg at its rate (2.3 deg/s: 4 s simulated)
     for _ in range(20):
         shiphil_bus.send({"rudder_order": math.radians(10.0)}, source=DEVICE)
-        seen = shiphil_bus.collect(127245, 0.1, source=PLANT)
+        seen = shiphil_bus.collect(127245, 0.1, source=GEAR)
         if seen and seen[-1].values["rudder_position"] > math.radians(9.0):
             break
     assert seen[-1].values["rudder_position"] == pytest.approx(math.radians(10.0), abs=math.radians(1.0))
-    assert shiphil_bus.saw_pgn(127488, source=PLANT)  # shaft speed
+    assert shiphil_bus.saw_pgn(127488, source=ENGINE)  # shaft speed, from the engine controller
     plant.run_until(t_s=20)
     assert plant.t_s >= 20
 

@@ -10,14 +10,14 @@ import pytest
 
 from hil.testing import BusProbe
 
-PLANT = 0x10
+PLANT = (0x10, 0x12, 0x14, 0x00)  # the plant's devices: steering gear, gyro, GNSS receiver, engine controller
 PILOT = 0x20
 
 
-def frames_of(log, source):
+def frames_of(log, sources):
     import can
 
-    return [m for m in can.LogReader(str(log)) if m.is_extended_id and (m.arbitration_id & 0xFF) == source]
+    return [m for m in can.LogReader(str(log)) if m.is_extended_id and (m.arbitration_id & 0xFF) in sources]
 
 
 @pytest.fixture
@@ -34,12 +34,13 @@ def test_hil_replay_plays_every_frame_in_order(recorded_run, shiphil_bus, shiphi
     log = recorded_run / "can.log"
     expected = frames_of(log, PLANT)
     assert len(expected) > 700
-    cmd = [sys.executable, "-m", "hil.cli", "replay", str(log), "--bus", shiphil_bus_spec, "--speed", "5",
-           "--source", hex(PLANT)]
+    cmd = [sys.executable, "-m", "hil.cli", "replay", str(log), "--bus", shiphil_bus_spec, "--speed", "5"]
+    for source in PLANT:
+        cmd += ["--source", hex(source)]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     assert f"replayed {len(expected)} frames" in done.stderr
-    got = shiphil_bus.frames(source=PLANT)
+    got = [m for m in shiphil_bus.frames() if m.frame.is_extended_id and (m.frame.arbitration_id & 0xFF) in PLANT]
     assert [(m.frame.arbitration_id, bytes(m.frame.data)) for m in got] == \
         [(m.arbitration_id, bytes(m.data)) for m in expected]
     # pacing: 15 s recorded at speed 5 takes about 3 s (MessageSync); frames are not sent in a burst
@@ -62,7 +63,7 @@ def test_replay_into_an_autopilot_gives_the_runs_orders(recorded_run, shiphil_bu
     try:
         assert pilot.stdout.readline().strip() == "READY"
         with BusProbe(shiphil_bus_spec) as probe:
-            sent = probe.replay(out / "can.log", speed=1.0, sources=[PLANT])
+            sent = probe.replay(out / "can.log", speed=1.0, sources=list(PLANT))
         assert sent > 700
     finally:
         pilot.terminate()

@@ -213,13 +213,18 @@ class FastPacketAssembler:
 
 
 # --------------------------------------------------------------------------------------- ISO NAME
-# NMEA 2000 device classes / functions used by the bench (NMEA 2000 Appendix B lists).
+# NMEA 2000 device classes / functions used by the bench (NMEA 2000 Appendix B.6 lists, as canboat's
+# DEVICE_CLASS and DEVICE_FUNCTION lookups name them). A function code means something only within
+# its class: 140 is "Engine" in class 50 and "Ownship Attitude" in class 60.
 DEVICE_CLASS_STEERING = 40  # "Steering and Control surfaces"
 DEVICE_CLASS_PROPULSION = 50
 DEVICE_CLASS_NAVIGATION = 60
-DEVICE_FUNCTION_AUTOPILOT = 150  # class 40
-DEVICE_FUNCTION_RUDDER = 155  # class 40
-DEVICE_FUNCTION_ENGINE = 140  # class 50
+DEVICE_FUNCTION_AUTOPILOT = 150  # class 40 "Autopilot"
+DEVICE_FUNCTION_RUDDER = 155  # class 40 "Rudder"
+DEVICE_FUNCTION_HEADING_SENSOR = 160  # class 40 "Heading Sensors" (the magnetic compass of a pilot)
+DEVICE_FUNCTION_ENGINE = 140  # class 50 "Engine"
+DEVICE_FUNCTION_ATTITUDE = 140  # class 60 "Ownship Attitude": heading, rate of turn (the gyro)
+DEVICE_FUNCTION_GNSS = 145  # class 60 "Ownship Position (GNSS)"
 INDUSTRY_GROUP_MARINE = 4
 # 2046 is not a registered NMEA manufacturer: the bench's devices announce themselves as experimental.
 MANUFACTURER_CODE_SHIPHIL = 2046
