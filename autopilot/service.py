@@ -10,6 +10,8 @@ Control tick: slaved to the heading sensor (gyro-synchronous control), one tick 
 at the control rate. Per tick, out go CAN 127245 rudder angle order, 129283 XTE, J1939 TSC1 RPM
 order; MAVLink NAV_CONTROLLER_OUTPUT (xtrack_error), MISSION_CURRENT (active waypoint, mission_state
 COMPLETE when the last waypoint is reached) and HIL_ACTUATOR_CONTROLS stamped with the tick time;
+every 60 s of simulated time NMEA 2000 126993 Heartbeat (the autopilot is an NMEA 2000 device: it
+claims its address and answers ISO Requests for 60928 and 126996 Product Information, docs/protocol.md);
 once per simulated second also HEARTBEAT (MAV_TYPE_SURFACE_BOAT), 127237 Heading/Track Control (fast
 packet) and, to a ground station (``--gcs``), HEARTBEAT, GLOBAL_POSITION_INT, NAV_CONTROLLER_OUTPUT,
 ATTITUDE, VFR_HUD and MISSION_CURRENT. In lockstep the extras go first and HIL_ACTUATOR_CONTROLS last,
@@ -88,12 +90,11 @@ from hil.wire.angles import wrap_2pi, wrap_pi
 from hil.wire.clock import make_clock
 from hil.wire.realtime import IdleCollector
 from hil.wire.codecs import mavlink as mav
-from hil.wire.codecs import nmea2000 as n2k
 from hil.wire.errors import UserError
 from hil.wire.geodesy import to_geodetic, to_local
 from hil.wire.links import UNSIGNED_ALLOWED, open_mavlink
-from hil.wire.node import (AUTOPILOT_ADDRESS, AUTOPILOT_COMPONENT, AUTOPILOT_SCHEDULED_PGNS, ENGINE_ADDRESS, MAV_SYSTEM,
-                           WireNode, device_name, pgn_schedule)
+from hil.wire.node import (AUTOPILOT_ADDRESS, AUTOPILOT_COMPONENT, AUTOPILOT_DEVICE, AUTOPILOT_SCHEDULED_PGNS,
+                           ENGINE_ADDRESS, MAV_SYSTEM, WireNode, pgn_schedule)
 from hil.wire.process import PhaseTimer, StopRequested, spin_polls_for
 
 from autopilot.alarms import ALARM, CAUTION, WARNING
@@ -238,7 +239,8 @@ class AutopilotService:
         self.autopilot.modes.take_events()
 
     def open(self) -> None:
-        claimer = n2k.AddressClaimer(device_name(self.opt.address, n2k.DEVICE_FUNCTION_AUTOPILOT), self.opt.address)
+        # an NMEA 2000 device: address claim, answers to ISO Requests (60928, 126996), 126993 Heartbeat
+        claimer = AUTOPILOT_DEVICE.claimer(self.opt.address)
         # the heading's socket is read first (--source)
         key = self.opt.signing_key
         signing = None if key is None else {"signing_key": key, "allow_unsigned": UNSIGNED_ALLOWED,
@@ -350,6 +352,7 @@ class AutopilotService:
         if beat:
             self.next_heartbeat_t = t + 1.0
         xte: list = []
+        self.node.heartbeat(t, xte)  # 126993 every 60 s, before TSC1 (the last CAN frame of an answer)
         self.node.encode({"xte": sp.xte_m}, xte, t=t)  # 129283 and 127237 at their rates (--can-rate)
         track: list = []
         self.node.encode({"heading_to_steer": wrap_2pi(sp.psi_d_rad),

@@ -16,7 +16,9 @@ On CAN the plant is the devices of a real bus (`hil.wire.node.PLANT_DEVICES`, do
 map"), each with its own ISO NAME, address and address claim, all on the plant's one bus: the steering
 gear (127245 rudder position, the plant's own address ``--address``), the gyro (127250, 127251), the
 GNSS receiver (129025, 129026) and the J1939 engine controller at the address TSC1 goes to
-(``--engine-address``; EEC1 and 127488); ``--device-address KEY=ADDR`` moves the others.
+(``--engine-address``; EEC1 and 127488); ``--device-address KEY=ADDR`` moves the others. Each
+answers ISO Requests for its claim (60928) and its 126996 Product Information on receipt, and sends
+126993 Heartbeat every 60 s of simulated time, with the step's other frames.
 
 Clock modes (`hil.wire.clock`), one loop:
 
@@ -391,6 +393,7 @@ class PlantEmulator:
         frames: list = []
         packets: list = []
         encode, devices = self.node.encode, self.devices  # each reading from the device that makes it
+        self.node.heartbeat(t, frames)  # 126993 of each device, every 60 s
         if "rudder" in by:
             encode({"rudder_position": by["rudder"]["rudder_rad"]}, frames, t=t, device=devices["steering"])
         if "shaft" in by:

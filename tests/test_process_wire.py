@@ -379,14 +379,22 @@ def test_both_programs_claim_their_nmea2000_address_on_the_bus(lockstep_runs):
                          0x00: (50, 140),   # the J1939 engine controller the TSC1 orders go to: propulsion, engine
                          0x20: (40, 150)}   # the autopilot: steering, autopilot
     assert len({name.to_int() for name in claims.values()}) == 5
-    # each device sends its own PGNs from its own address, and nothing else of the plant's
+    # each device sends its own PGNs from its own address, and nothing else of the plant's; every
+    # device its 126993 Heartbeat every 60 s of simulated time, the first at the start
     sent: dict = {}
+    beats: dict = {}
     for frame in read_candump(lockstep_runs["tmp"] / "a" / "can.log"):
         can_id = n2k.parse_id(frame.arbitration_id)
         if can_id.pgn not in (n2k.PGN_ADDRESS_CLAIM, n2k.PGN_ISO_REQUEST):
             sent.setdefault(can_id.source, set()).add(can_id.pgn)
-    assert sent[0x12] == {127250, 127251} and sent[0x14] == {129025, 129026}
-    assert sent[0x00] == {127488, 61444} and sent[0x10] == {127245}  # the engine: 127488 and EEC1
+        if can_id.pgn == n2k.PGN_HEARTBEAT:
+            beats.setdefault(can_id.source, []).append((round(frame.timestamp, 3), n2k.parse_heartbeat(frame)["sequence"]))
+    beat = n2k.PGN_HEARTBEAT
+    assert sent[0x12] == {127250, 127251, beat} and sent[0x14] == {129025, 129026, beat}
+    assert sent[0x00] == {127488, 61444, beat} and sent[0x10] == {127245, beat}  # the engine: 127488 and EEC1
+    end = read_states_csv(lockstep_runs["tmp"] / "a" / "states.csv")[-1]["t_s"]
+    expected = [(60.0 * k, k) for k in range(int(end // 60) + 1)]
+    assert len(expected) >= 3 and beats == {address: expected for address in claims}
 
 
 def test_answer_samples_take_the_kernel_arrival_and_fall_back_to_the_parse_time():

@@ -309,6 +309,7 @@ def build_report(out_dir, info: RunInfo | None = None, metrics: dict | None = No
 
 def run_info_from_scenario_file(path, mode: str = "") -> RunInfo:
     """RunInfo (route, switching radius, ship size, origin) from a scenario file."""
+    from hil.wire.node import plant_device_addresses
     from hil.wire.scenario import load_scenario
     from plant_emulator.ships import load_ship
 
@@ -319,7 +320,8 @@ def run_info_from_scenario_file(path, mode: str = "") -> RunInfo:
                    route_east_m=[p[1] for p in points], switching_radius_m=scenario.route.switch_radius_lpp * ship.Lpp,
                    ship=ship.name, lpp_m=ship.Lpp, beam_m=ship.B,
                    extra={"origin_lat_deg": scenario.origin.lat_deg, "origin_lon_deg": scenario.origin.lon_deg,
-                          "plant_address": 0x10, "autopilot_address": 0x20})
+                          "plant_address": 0x10, "plant_addresses": plant_device_addresses(),
+                          "autopilot_address": 0x20})
 
 
 def states_from_logs(out_dir, info: RunInfo | None = None, can_profile: str | None = None) -> list[dict]:
@@ -328,7 +330,8 @@ def states_from_logs(out_dir, info: RunInfo | None = None, can_profile: str | No
 
     A tick is a HIL_STATE_QUATERNION the plant sent (its time_usec is the tick time). Per tick: lat/lon
     from 129025 (north/east from them about the run's origin), heading from 127250, yaw rate from
-    127251, rudder angle from 127245 position, shaft rpm from 127488 (all from the plant's address),
+    127251, rudder angle from 127245 position, shaft rpm from 127488 (each from its plant device, the
+    compass aside),
     rudder order from 127245 angle order and rpm order from TSC1 (from the autopilot's address), XTE
     from NAV_CONTROLLER_OUTPUT and the waypoint from MISSION_CURRENT. u and v are the ground velocity
     of HIL_GPS (cm/s) in the body frame, i.e. through the water only in calm water. Values are the
@@ -345,7 +348,13 @@ def states_from_logs(out_dir, info: RunInfo | None = None, can_profile: str | No
     if "origin_lat_deg" not in ex:
         raise UserError(f"{out_dir / MANIFEST}: no origin_lat_deg/origin_lon_deg; give --scenario")
     origin = GeoOrigin(ex["origin_lat_deg"], ex["origin_lon_deg"])
-    plant_sa, autopilot_sa = ex.get("plant_address", 0x10), ex.get("autopilot_address", 0x20)
+    from hil.wire.node import plant_device_addresses
+
+    autopilot_sa = ex.get("autopilot_address", 0x20)
+    # the plant's devices (run.json's plant_addresses; a run before them sent everything from
+    # plant_address), the magnetic compass aside: the states are the gyro's heading
+    devices = ex.get("plant_addresses") or plant_device_addresses()
+    plant_sas = {a for key, a in devices.items() if key != "compass"} | {ex.get("plant_address", 0x10)}
 
     # MAVLink: events in log order, keyed by tick
     ticks: list[int] = []
@@ -376,7 +385,7 @@ def states_from_logs(out_dir, info: RunInfo | None = None, can_profile: str | No
     can_at: dict[int, dict] = {}
     for frame in read_candump(out_dir / "can.log"):
         decoded = profile.decode_frame(frame)
-        if decoded is None or decoded.source not in (plant_sa, autopilot_sa):
+        if decoded is None or (decoded.source not in plant_sas and decoded.source != autopilot_sa):
             continue
         slot = can_at.setdefault(int(round(frame.timestamp * 1e6)), {})
         for key, value in decoded.values.items():
@@ -384,7 +393,7 @@ def states_from_logs(out_dir, info: RunInfo | None = None, can_profile: str | No
                 continue
             if decoded.source == autopilot_sa and key in ("rudder_order", "rpm_order", "xte"):
                 slot[key] = value
-            elif decoded.source == plant_sa and key not in ("rudder_order", "rpm_order", "xte"):
+            elif decoded.source in plant_sas and key not in ("rudder_order", "rpm_order", "xte"):
                 slot[key] = value
 
     # every value logged at or before a tick's time counts for that tick (lockstep answers are logged

@@ -435,7 +435,7 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
     stage = (lambda name: timings.__setitem__(name, time.monotonic() - t_call)) if timings is not None \
         else (lambda name: None)
     from hil.bench.closed_loop import autopilot_config_from_scenario, load_scenario_ship, run_metrics
-    from hil.wire.node import AUTOPILOT_ADDRESS, ENGINE_ADDRESS, PLANT_ADDRESS
+    from hil.wire.node import AUTOPILOT_ADDRESS, ENGINE_ADDRESS, PLANT_ADDRESS, plant_device_addresses
     from hil.wire.records import read_states_csv, write_faults_csv, write_metrics_json
     from hil.bench.report import build_report, write_manifest
 
@@ -483,7 +483,8 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
                        "speed": speed if mode != "lockstep" else None, "scenario_path": str(scenario_path),
                        "control_period_s": scenario.control_period_s, "dt_s": scenario.dt_s,
                        "origin_lat_deg": scenario.origin.lat_deg, "origin_lon_deg": scenario.origin.lon_deg,
-                       "plant_address": PLANT_ADDRESS, "autopilot_address": AUTOPILOT_ADDRESS,
+                       "plant_address": PLANT_ADDRESS, "plant_addresses": plant_device_addresses(),
+                       "autopilot_address": AUTOPILOT_ADDRESS,
                        "engine_address": ENGINE_ADDRESS,
                        "can_profile": profile, "controller": scenario.controller,
                        "duration_s": scenario.duration_s})

@@ -4,8 +4,10 @@ and the bench's node identities (NMEA 2000 source addresses, MAVLink system and 
 A `WireNode` owns a program's CAN bus, its MAVLink endpoint and its CAN profile, and does with them:
 
 - address claim: each NMEA 2000 / J1939 device the program plays claims its address at start-up
-  (`start`), answers ISO requests for the claim and defends or moves its address in a contention
-  (`decode` answers every network-management frame, through `nmea2000.AddressClaimer`);
+  (`start`), answers ISO requests for the claim and for its 126996 Product Information, and defends
+  or moves its address in a contention (`decode` answers every network-management frame, through
+  `nmea2000.AddressClaimer`); `heartbeat(t, out)` adds each device's 126993 Heartbeat when due
+  (every 60 s of simulated time);
 - receive: `decode(frame)` through the profile, accepting only frames from `accept_sources` (when
   given) and, of destination-specific (PDU1) frames such as J1939 TSC1, only those addressed to one
   of our devices or to all;
@@ -155,9 +157,18 @@ class Device:
     signals: tuple
 
     def claimer(self, address: int | None = None) -> n2k.AddressClaimer:
-        """The address claimer of this device at `address` (default: its own), NAME from that address."""
+        """The address claimer of this device at `address` (default: its own), NAME from that address,
+        with its product information (126996) and a heartbeat every 60 s."""
         address = self.address if address is None else address
-        return n2k.AddressClaimer(device_name(address, self.function, self.device_class), address)
+        name = device_name(address, self.function, self.device_class)
+        return n2k.AddressClaimer(name, address, product=self.product(name))
+
+    def product(self, name: n2k.IsoName) -> n2k.ProductInfo:
+        """126996 of this device: its model, shiphil's version, the NAME's unique number as serial."""
+        from hil import __version__
+
+        return n2k.ProductInfo(model_id=self.model, software_version=f"shiphil {__version__}",
+                               model_version=self.key, serial_code=f"{name.unique_number:06X}")
 
 
 # The plant's devices, the plant's own (the steering gear) first. The compass is played only when the
@@ -270,6 +281,12 @@ class WireNode:
             for frame in device.start():
                 self._send_own(frame)
 
+    def heartbeat(self, t: float, out: list) -> None:
+        """Append to `out` the 126993 Heartbeat of every device due at simulated time `t` (each
+        device's first at the first call, then every 60 s): a comparison per device per call."""
+        for device in self.devices:
+            out.extend(device.heartbeat(t))
+
     def _send_own(self, frame: can.Message) -> None:
         self.bus.send(frame)
         if self.on_sent is not None:
@@ -278,15 +295,24 @@ class WireNode:
     # ------------------------------------------------------------------ receive
     def decode(self, frame: can.Message) -> DecodedFrame | None:
         """A received frame's values through the profile, or None: network management (address
-        claims and ISO requests, answered here for every device), a frame from a source we do not
-        accept, a destination-specific frame to another device (counted ``not_for_us``: a TSC1 for
-        another engine), or anything the profile drops (counted in its stats). Never raises."""
-        if frame.is_extended_id and n2k.parse_id(frame.arbitration_id).pgn in (n2k.PGN_ISO_REQUEST,
-                                                                                 n2k.PGN_ADDRESS_CLAIM):
-            for device in self.devices:
-                for reply in device.handle(frame):
-                    self._send_own(reply)
-            return None
+        claims and ISO requests, answered here for every device; other devices' heartbeats and
+        product information frames, counted ``heartbeats_received`` and
+        ``product_information_frames_received``),
+        a frame from a source we do not accept, a destination-specific frame to another device
+        (counted ``not_for_us``: a TSC1 for another engine), or anything the profile drops (counted in
+        its stats). Never raises."""
+        if frame.is_extended_id:
+            pgn = n2k.parse_id(frame.arbitration_id).pgn
+            if pgn in n2k.NETWORK_PGNS:
+                if pgn == n2k.PGN_HEARTBEAT:
+                    self.stats["heartbeats_received"] += 1
+                elif pgn == n2k.PGN_PRODUCT_INFORMATION:
+                    self.stats["product_information_frames_received"] += 1
+                else:
+                    for device in self.devices:
+                        for reply in device.handle(frame):
+                            self._send_own(reply)
+                return None
         decoded = self.profile.decode_frame(frame, sources=self.accept_sources)
         if decoded is not None and decoded.destination is not None and not self._ours(decoded.destination):
             self.stats["not_for_us"] += 1

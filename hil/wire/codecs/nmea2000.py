@@ -2,13 +2,15 @@
 
 Owns: the 29-bit identifier (priority, data page, PDU format, PDU specific, source address), fast packet
 framing and reassembly (NMEA 2000 Appendix / ISO 11783-3 style multi-frame messages up to 223 bytes),
-the 64-bit ISO NAME, ISO Address Claim (PGN 60928) and ISO Request (PGN 59904).
+the 64-bit ISO NAME, ISO Address Claim (PGN 60928) and ISO Request (PGN 59904), and what every NMEA 2000
+device does besides its data: 126996 Product Information on request and 126993 Heartbeat every 60 s.
 
 Identifier layout (bit 28 .. 0):  priority(3) | EDP(1)=0 | DP(1) | PF(8) | PS(8) | SA(8).
 PGN = DP<<16 | PF<<8 | (PS if PF >= 240 else 0).  For PF < 240 (PDU1) PS is the destination address.
 
-The ISO NAME and the request payload are encoded by cantools from the messages ``IsoAddressClaim`` and
-``IsoRequest`` of ``hil/wire/dbc/nmea2000_shiphil.dbc``; the identifier helpers are shifts checked against
+The ISO NAME, the request payload, the product information and the heartbeat are encoded by cantools
+from the messages ``IsoAddressClaim``, ``IsoRequest``, ``ProductInformation`` and ``Heartbeat`` of
+``hil/wire/dbc/nmea2000_shiphil.dbc``; the identifier helpers are shifts checked against
 ``cantools.j1939`` in the tests.
 """
 
@@ -26,11 +28,22 @@ from hil.wire.codecs import CodecError
 
 PGN_ISO_REQUEST = 59904
 PGN_ADDRESS_CLAIM = 60928
+PGN_HEARTBEAT = 126993
+PGN_PRODUCT_INFORMATION = 126996
+# the network-management PGNs every device handles itself (never a profile's data)
+NETWORK_PGNS = frozenset((PGN_ISO_REQUEST, PGN_ADDRESS_CLAIM, PGN_HEARTBEAT, PGN_PRODUCT_INFORMATION))
 GLOBAL_ADDRESS = 255  # destination "all devices"
 NULL_ADDRESS = 254  # source of a device that could not claim an address
 MAX_UNICAST_ADDRESS = 253
 PRIORITY_ADDRESS_CLAIM = 6
 PRIORITY_ISO_REQUEST = 6
+PRIORITY_PRODUCT_INFORMATION = 6
+PRIORITY_HEARTBEAT = 7
+# NMEA 2000: every device sends 126993 Heartbeat at this interval (the default; the field says it)
+HEARTBEAT_INTERVAL_S = 60.0
+HEARTBEAT_SEQUENCE_MODULO = 253  # the counter runs 0..252, then from 0 again
+NMEA2000_VERSION = 2.100  # the database version the bench's devices say they follow (126996)
+PRODUCT_TEXT_BYTES = 32   # each of 126996's four text fields, ASCII padded with 0xFF
 
 FAST_PACKET_MAX_BYTES = 223  # 6 bytes in frame 0 + 31 * 7
 FAST_PACKET_FIRST_FRAME_BYTES = 6
@@ -320,28 +333,130 @@ def parse_address_claim(msg: can.Message) -> tuple[int, IsoName] | None:
         return None
 
 
+# --------------------------------------------------------------------------------- product, heartbeat
+_PRODUCT_TEXT = (("ModelId", "model_id"), ("SoftwareVersionCode", "software_version"),
+                 ("ModelVersion", "model_version"), ("ModelSerialCode", "serial_code"))
+
+
+@dataclass(frozen=True)
+class ProductInfo:
+    """What a device says it is in 126996 Product Information (134 bytes, a fast packet). The text
+    fields are ASCII, at most 32 bytes each."""
+
+    model_id: str
+    software_version: str
+    model_version: str = ""
+    serial_code: str = ""
+    product_code: int = 0
+    nmea2000_version: float = NMEA2000_VERSION
+    certification_level: int = 0
+    load_equivalency: int = 1  # x 50 mA
+
+    def to_bytes(self) -> bytes:
+        """The 134 data bytes, encoded by cantools (each text field in four 64-bit pieces)."""
+        message = _network_db().get_message_by_name("ProductInformation")
+        values = {"Nmea2000Version": int(round(self.nmea2000_version * 1000)), "ProductCode": self.product_code,
+                  "CertificationLevel": self.certification_level, "LoadEquivalency": self.load_equivalency}
+        for dbc, attr in _PRODUCT_TEXT:
+            text = getattr(self, attr)
+            try:
+                raw = text.encode("ascii")
+            except UnicodeEncodeError:
+                raise CodecError(f"product information: {attr} {text!r} is not ASCII") from None
+            if len(raw) > PRODUCT_TEXT_BYTES:
+                raise CodecError(f"product information: {attr} {text!r} is longer than {PRODUCT_TEXT_BYTES} bytes")
+            raw = raw.ljust(PRODUCT_TEXT_BYTES, b"\xff")
+            for i in range(4):
+                values[f"{dbc}{i}"] = int.from_bytes(raw[8 * i:8 * i + 8], "little")
+        try:
+            return message.encode(values, scaling=False, strict=True)
+        except Exception as exc:
+            raise CodecError(f"product information {self}: a field is outside its range ({exc})") from exc
+
+    @classmethod
+    def from_bytes(cls, data: bytes) -> "ProductInfo":
+        """The product information in a reassembled 126996 payload; CodecError if it is not one. Text
+        fields lose their padding (0xFF, NUL, spaces and '@', as canboat strips them)."""
+        message = _network_db().get_message_by_name("ProductInformation")
+        if len(data) != message.length:
+            raise CodecError(f"product information: {len(data)} bytes, expected {message.length}")
+        raw = message.decode(bytes(data), decode_choices=False, scaling=False)
+        texts = {}
+        for dbc, attr in _PRODUCT_TEXT:
+            field = b"".join(int(raw[f"{dbc}{i}"]).to_bytes(8, "little") for i in range(4))
+            texts[attr] = field.rstrip(b"\xff\x00 @").decode("ascii", errors="replace")
+        return cls(product_code=int(raw["ProductCode"]), nmea2000_version=int(raw["Nmea2000Version"]) / 1000.0,
+                   certification_level=int(raw["CertificationLevel"]), load_equivalency=int(raw["LoadEquivalency"]),
+                   **texts)
+
+
+def product_information_frames(info: ProductInfo, source: int, sequence: int) -> list[can.Message]:
+    """126996 Product Information from `source` (to all), as the fast-packet frames of `sequence`."""
+    can_id = compose_id(PGN_PRODUCT_INFORMATION, source, PRIORITY_PRODUCT_INFORMATION)
+    return [can.Message(arbitration_id=can_id, is_extended_id=True, data=chunk)
+            for chunk in fast_packet_frames(info.to_bytes(), sequence)]
+
+
+def heartbeat_frame(source: int, sequence: int, interval_s: float = HEARTBEAT_INTERVAL_S,
+                    equipment_status: int = 0) -> can.Message:
+    """126993 Heartbeat from `source`: the interval, the sequence counter (modulo 253), controller 1
+    error active (a device that sends is on the bus), controller 2 not available (it has one),
+    equipment `equipment_status` (0 operational, 1 fault)."""
+    message = _network_db().get_message_by_name("Heartbeat")
+    data = message.encode({"DataTransmitOffset": interval_s, "SequenceCounter": sequence % HEARTBEAT_SEQUENCE_MODULO,
+                           "Controller1State": 0, "Controller2State": 3, "EquipmentStatus": equipment_status,
+                           "Reserved1": (1 << 34) - 1}, strict=True)
+    return can.Message(arbitration_id=compose_id(PGN_HEARTBEAT, source, PRIORITY_HEARTBEAT), is_extended_id=True,
+                       data=data)
+
+
+def parse_heartbeat(msg: can.Message) -> dict | None:
+    """The fields of a 126993 Heartbeat frame (interval_s, sequence, controller1, controller2,
+    equipment), or None if `msg` is not one (or malformed)."""
+    try:
+        if not msg.is_extended_id or parse_id(msg.arbitration_id).pgn != PGN_HEARTBEAT or len(msg.data) != 8:
+            return None
+        raw = _network_db().get_message_by_name("Heartbeat").decode(bytes(msg.data), decode_choices=False)
+        return {"interval_s": float(raw["DataTransmitOffset"]), "sequence": int(raw["SequenceCounter"]),
+                "controller1": int(raw["Controller1State"]), "controller2": int(raw["Controller2State"]),
+                "equipment": int(raw["EquipmentStatus"])}
+    except Exception:
+        return None
+
+
 class AddressClaimer:
-    """ISO 11783-5 address claim for one device, as a pure state machine.
+    """ISO 11783-5 address claim for one device, as a pure state machine, and the rest of the
+    device's network management: 126996 Product Information on request, 126993 Heartbeat.
 
     `start()` returns the claim frame to send at power-up. Feed every received frame to `handle(msg)`;
     it returns the frames to send in answer (possibly none):
 
     - an ISO Request for PGN 60928 to us or to global -> our claim (or "cannot claim" from 254);
+    - an ISO Request for PGN 126996 to us or to global -> our `product` information (a fast packet),
+      when we have an address and a `product`;
     - a claim for our address by another NAME: if our NAME is lower (higher priority) we re-claim; if
       not, we move to the next free address (when arbitrary-address capable) and claim it, else we
       send "cannot claim" and `address` becomes 254.
 
     `peers` maps the other devices' addresses to their NAMEs (a network map). `handle` never raises.
+    `heartbeat(t)` gives the 126993 frame when one is due at simulated time `t` (the first at the
+    first call, then every `heartbeat_interval_s`; None: never); the caller owns the clock.
     """
 
-    def __init__(self, name: IsoName, preferred_address: int):
+    def __init__(self, name: IsoName, preferred_address: int, product: ProductInfo | None = None,
+                 heartbeat_interval_s: float | None = HEARTBEAT_INTERVAL_S):
         if not 0 <= preferred_address <= MAX_UNICAST_ADDRESS:
             raise CodecError(f"address claim: preferred address {preferred_address} outside 0..253")
         self.name = name
         self.preferred_address = preferred_address
         self.address = preferred_address
+        self.product = product
+        self.heartbeat_interval_s = heartbeat_interval_s
         self.peers: dict[int, IsoName] = {}
         self.stats: Counter = Counter()
+        self._next_heartbeat_t: float | None = None
+        self._heartbeats = 0
+        self._product_sequence = 0
 
     @property
     def claimed(self) -> bool:
@@ -353,6 +468,20 @@ class AddressClaimer:
     def start(self) -> list[can.Message]:
         self.stats["claims_sent"] += 1
         return [self.claim_frame()]
+
+    def heartbeat(self, t: float) -> list[can.Message]:
+        """The 126993 Heartbeat due at `t` (simulated s), or none: not yet due, no interval, or no
+        address (a device that could not claim one sends nothing but its claims)."""
+        due = self._next_heartbeat_t
+        if self.heartbeat_interval_s is None or (due is not None and t < due - 1e-9) or not self.claimed:
+            return []
+        self._next_heartbeat_t = (t if due is None else due) + self.heartbeat_interval_s
+        if self._next_heartbeat_t <= t:  # a long gap: afresh, not a burst of the missed ones
+            self._next_heartbeat_t = t + self.heartbeat_interval_s
+        frame = heartbeat_frame(self.address, self._heartbeats, self.heartbeat_interval_s)
+        self._heartbeats += 1
+        self.stats["heartbeats_sent"] += 1
+        return [frame]
 
     def handle(self, msg: can.Message) -> list[can.Message]:
         try:
@@ -371,6 +500,13 @@ class AddressClaimer:
                 self.stats["requests_answered"] += 1
                 self.stats["claims_sent"] += 1
                 return [self.claim_frame()]
+            if (requested == PGN_PRODUCT_INFORMATION and self.product is not None and self.claimed
+                    and cid.destination in (GLOBAL_ADDRESS, self.address)):
+                self.stats["requests_answered"] += 1
+                self.stats["product_information_sent"] += 1
+                frames = product_information_frames(self.product, self.address, self._product_sequence)
+                self._product_sequence = (self._product_sequence + 1) % 8
+                return frames
             return []
         if cid.pgn != PGN_ADDRESS_CLAIM:
             return []
