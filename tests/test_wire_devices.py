@@ -14,6 +14,8 @@ from hil.wire.codecs import nmea2000 as n2k
 from hil.wire.codecs.can import CanProfile
 from hil.wire.node import AUTOPILOT_DEVICE, PLANT_COMPONENT, PLANT_DEVICES, WireNode
 
+from test_wire_node import recv_all
+
 INFO = n2k.ProductInfo(model_id="shiphil gyro compass", software_version="shiphil 0.1.0", model_version="gyro",
                        serial_code="005A29", product_code=4242)
 
@@ -59,15 +61,6 @@ def test_heartbeat_every_sixty_seconds_with_its_counter():
     assert n2k.parse_heartbeat(n2k.iso_request_frame(126993, 0x20)) is None
 
 
-def recv_all(bus, wait_s=0.3) -> list:
-    out, end = [], time.monotonic() + wait_s
-    while time.monotonic() < end:
-        msg = bus.recv(timeout=0.02)
-        if msg is not None:
-            out.append(msg)
-    return out
-
-
 def product_infos(frames) -> dict:
     """address -> ProductInfo of the 126996 messages among `frames`."""
     assembler, out = n2k.FastPacketAssembler(), {}
@@ -88,7 +81,7 @@ def test_the_plant_devices_answer_iso_requests_on_a_real_bus():
     other = open_bus(spec)
     try:
         node.start()
-        claims = dict(n2k.parse_address_claim(m) for m in recv_all(other))
+        claims = dict(n2k.parse_address_claim(m) for m in recv_all(other, 0.3))
         expected = {d.address: (d.device_class, d.function) for d in plant}
         assert {a: (name.device_class, name.device_function) for a, name in claims.items()} == expected
         assert expected == {0x10: (40, 155), 0x12: (60, 140), 0x14: (60, 145), 0x00: (50, 140)}
