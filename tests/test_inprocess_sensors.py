@@ -65,7 +65,7 @@ def test_noisy_in_process_and_lockstep_see_the_same_samples_and_agree_within_one
     profile = CanProfile.load("default")
     fixes, headings = {}, {}
     for frame in read_candump(tmp_path / "wire" / "can.log"):
-        decoded = profile.decode_frame(frame, sources=(0x10,))
+        decoded = profile.decode_frame(frame, sources=(0x12, 0x14))  # the plant's gyro and GNSS receiver
         if decoded is None:
             continue
         t = round(frame.timestamp, 3)

@@ -13,7 +13,8 @@ import can
 from hil.testing import BusProbe, Plant, private_bus_spec
 from hil.wire.codecs import nmea2000 as n2k
 
-PLANT, PILOT = 0x10, 0x20
+PILOT = 0x20
+TRUSTED = (0x10, 0x12, 0x14, 0x00, PILOT)  # the plant's devices (docs/protocol.md, device map), the autopilot
 PGNS = [0, 59904, 60928, 61444, 127237, 127245, 127250, 127251, 127488, 129025, 129026, 129283]
 
 
@@ -24,10 +25,10 @@ def random_frame(rng: random.Random) -> can.Message:
                            data=rng.randbytes(rng.randint(0, 8)))
     if kind < 0.3:  # too short for any field, under the trusted addresses: corruption, not spoofing (a
         # short frame that still holds a field is decoded, as NMEA 2000 senders drop trailing reserved bytes)
-        pgn, source = rng.choice(PGNS), rng.choice([PLANT, PILOT])
+        pgn, source = rng.choice(PGNS), rng.choice(TRUSTED)
         return can.Message(arbitration_id=n2k.compose_id(pgn, source, rng.randint(0, 7)), is_extended_id=True,
                            data=rng.randbytes(rng.randint(0, 1)))
-    source = rng.choice([s for s in range(254) if s not in (PLANT, PILOT)])
+    source = rng.choice([s for s in range(254) if s not in TRUSTED])
     can_id = (n2k.compose_id(rng.choice(PGNS), source, rng.randint(0, 7)) if kind < 0.8
               else (rng.getrandbits(21) << 8) | source)
     data = b"\xff" * 8 if rng.random() < 0.2 else rng.randbytes(rng.randint(0, 8))
