@@ -8,7 +8,8 @@ Pure: `SourcePolicy.screen(message, source, values, fields, names)` takes one de
 64-bit NAMEs the address claims on the bus have shown (address -> NAME), and returns what the pilot
 may use of it and why the rest was refused. A configured second heading source
 (``heading_secondary``) is returned under ``heading_secondary`` for the heading monitor, never as the
-heading. A quantity with no configured source is taken from any address: that is what a bench
+heading; a magnetic one (a compass) is made true first, with the deviation and variation its frame
+carries (`true_heading`). A quantity with no configured source is taken from any address: that is what a bench
 without a ``[sources]`` table gets, and the autopilot says so on stderr at start.
 """
 
@@ -17,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Mapping
 
+from hil.wire.angles import wrap_2pi
 from hil.wire.errors import ConfigError
 
 QUANTITIES = ("heading", "rate", "position", "rudder", "engine", "heading_secondary", "plotter")
@@ -30,6 +32,7 @@ QUANTITY_OF = {"heading": "heading", "yaw_rate": "rate", "lat": "position", "lon
 # the DBC fields that say which north a frame refers to (the shipped DBC: 0 true, 1 magnetic)
 REFERENCE_FIELDS = {"heading": "Reference", "cog": "CogReference"}
 TRUE_REFERENCE = 0
+MAGNETIC_REFERENCE = 1
 
 
 @dataclass(frozen=True)
@@ -89,7 +92,7 @@ class SourcePolicy:
             spec = self.sources.get(quantity)
             if semantic == "heading" and second is not None and source is not None and second.matches(source, names):
                 if not (spec is not None and spec.matches(source, names)):
-                    secondary = value  # the monitor's second opinion, whatever its reference (documented)
+                    secondary = true_heading(value, fields)  # the monitor's second opinion, made true
                     continue
             if spec is not None and source is not None and not spec.matches(source, names):
                 refused.append((quantity, "source"))
@@ -100,6 +103,15 @@ class SourcePolicy:
                 continue
             kept[semantic] = value
         return Screened(kept, tuple(refused), secondary)
+
+
+def true_heading(value: float | None, fields: Mapping | None) -> float | None:
+    """A 127250 heading as true: a magnetic one (``Reference`` 1) plus its ``Deviation`` and
+    ``Variation`` (each 0 when not available), as NMEA 2000 defines them; a true one, or one without
+    its fields, as it is."""
+    if value is None or not fields or fields.get(REFERENCE_FIELDS["heading"]) != MAGNETIC_REFERENCE:
+        return value
+    return wrap_2pi(value + (fields.get("Deviation") or 0.0) + (fields.get("Variation") or 0.0))
 
 
 def _source_spec(path, key: str, value) -> SourceSpec:

@@ -15,7 +15,9 @@ midships without one); the RPM stays at the last order (TSC1's requested speed n
 On CAN the plant is the devices of a real bus (`hil.wire.node.PLANT_DEVICES`, docs/protocol.md "Device
 map"), each with its own ISO NAME, address and address claim, all on the plant's one bus: the steering
 gear (127245 rudder position, the plant's own address ``--address``), the gyro (127250, 127251), the
-GNSS receiver (129025, 129026) and the J1939 engine controller at the address TSC1 goes to
+GNSS receiver (129025, 129026), the magnetic compass when the scenario declares one
+(``[sensors.compass]``: 127250 magnetic, with deviation and variation) and the J1939 engine
+controller at the address TSC1 goes to
 (``--engine-address``; EEC1 and 127488); ``--device-address KEY=ADDR`` moves the others. Each
 answers ISO Requests for its claim (60928) and its 126996 Product Information on receipt, and sends
 126993 Heartbeat every 60 s of simulated time, with the step's other frames.
@@ -207,7 +209,9 @@ class PlantEmulator:
         # one node per device (hil.wire.node.PLANT_DEVICES), each at its own address
         self.addresses = plant_device_addresses({"steering": options.plant_address, "engine": options.engine_address,
                                                  **options.device_addresses})
-        self.device_keys = tuple(d.key for d in PLANT_DEVICES if d.key != "compass")
+        # the magnetic compass only when the scenario declares one ([sensors.compass])
+        fitted = self.sensors.config.sensors
+        self.device_keys = tuple(d.key for d in PLANT_DEVICES if d.key != "compass" or "compass" in fitted)
         self.schedule = pgn_schedule(PLANT_SCHEDULED_PGNS, options.can_rates,
                                      1.0 / scenario.control_period_s)
         self.rudder_limit = self.ship.rudder_limit
@@ -406,6 +410,10 @@ class PlantEmulator:
             h = by["heading"]
             encode({"yaw_rate": h["yaw_rate_radps"]}, heading_frames, t=t, device=devices["gyro"])
             encode({"heading": h["heading_rad"]}, heading_frames, t=t, device=devices["gyro"])
+        if "compass" in by:  # magnetic, with its deviation and variation (a receiver adds both back)
+            c = by["compass"]
+            encode({"heading": c["heading_rad"]}, frames, t=t, device=devices["compass"],
+                   fields={"Reference": 1, "Deviation": c["deviation_rad"], "Variation": c["variation_rad"]})
         if "shaft" in by:
             self._pack_mav(mav.raw_rpm(mav.ShaftSpeed(rpm=by["shaft"]["rpm"])), packets)
         if gnss_latlon is not None:

@@ -1,7 +1,7 @@
 """The plant's sensors as pure objects: which readings are published at which simulated instant, with
 what noise and what latency. No I/O and no clock: time is the plant's step index.
 
-Four sensors, configured by the scenario's optional `[sensors]` table:
+Four sensors, and an optional fifth, configured by the scenario's optional `[sensors]` table:
 
 | sensor | reading | on the wire (see docs/protocol.md) | noise keys (1 sigma) |
 |---|---|---|---|
@@ -9,6 +9,15 @@ Four sensors, configured by the scenario's optional `[sensors]` table:
 | `heading` | heading, yaw rate | HIL_STATE_QUATERNION; 127250 + 127251 | `heading_noise_deg`, `yaw_rate_noise_degps` |
 | `rudder` | rudder angle | 127245 position | `rudder_noise_deg` |
 | `shaft` | shaft speed | RAW_RPM; 127488 | `rpm_noise` |
+| `compass` (only when its table is given) | magnetic heading, with its deviation and variation | 127250 with Reference magnetic, from the compass device | `heading_noise_deg` |
+
+The magnetic compass is the second heading source of a track pilot (the heading monitor compares
+it with the gyro). It reads the true heading less the local magnetic variation `variation_deg`
+(positive east) and less its own deviation `deviation_deg` (positive east: a compass needle pulled
+east reads low), plus its noise; it sends both figures beside the reading, so that a receiver gets
+the true heading back as reading + deviation + variation. Its rate is free (default the control
+rate); the sensor faults of the gyro (`heading_*`) leave it alone, which is what the heading monitor
+is for. Example: ``compass = { variation_deg = -3.5, deviation_deg = 1.0, heading_noise_deg = 0.5 }``.
 
 Each sensor table takes `rate_hz` (default: the control rate), `latency_s` (default 0), its noise
 keys (default 0) and `outages` (default none), the fault a HIL test injects most: a list of
@@ -63,8 +72,11 @@ SENSORS = {
     "heading": ("heading_noise_deg", "yaw_rate_noise_degps", "drift_deg", "drift_tau_s"),
     "rudder": ("rudder_noise_deg",),
     "shaft": ("rpm_noise",),
+    "compass": ("heading_noise_deg",),
 }
 _COMMON = ("rate_hz", "latency_s", "outages")
+# sensors the plant has only when the scenario declares them, and their signed fields (deg, |x| <= 180)
+OPTIONAL_SENSORS = {"compass": ("deviation_deg", "variation_deg")}
 
 #: The presets' fields (docs/model.md, "Sensor presets", gives the source of each figure). The
 #: heading sensor keeps the control rate (the rule below); rudder and shaft sensors run at it too.
@@ -98,6 +110,7 @@ class SensorSpec:
     latency_steps: int        # transport delay in plant steps
     noise: dict = field(default_factory=dict)   # key -> 1 sigma, in the key's unit
     outages: tuple = ()       # ((start_s, end_s), ...): publishes nothing at start_s <= t < end_s
+    fields: dict = field(default_factory=dict)  # an optional sensor's signed fields (deg)
 
     def out_at(self, t: float) -> bool:
         # a hair's tolerance: t is step * dt, and an outage from 20.0 s must cover the step at 20 s
@@ -111,7 +124,7 @@ class SensorSpec:
 class SensorsConfig:
     seed: int
     dt: float
-    sensors: dict            # name -> SensorSpec
+    sensors: dict            # name -> SensorSpec (an optional sensor only when declared)
     preset: str = "ideal"
 
 
@@ -135,13 +148,16 @@ def sensor_config(table: dict | None, dt: float, control_period_s: float, source
     control_steps = _whole_steps(control_period_s, dt, source, "controller period", "control period")
     specs = {}
     for name, noise_keys in SENSORS.items():
+        if name in OPTIONAL_SENSORS and root.raw(name, None) is None:
+            continue  # not fitted
         sub = root.table(name, {})
+        signed = {k: sub.number(k, 0.0, min_value=-180.0, max_value=180.0) for k in OPTIONAL_SENSORS.get(name, ())}
         given = PRESETS[preset].get(name, {})  # the file's fields override the preset's
         outages = _outages(sub.raw("outages", []), source, sub.key("outages"))
         values = {"rate_hz": sub.number("rate_hz", given.get("rate_hz"), positive=True),
                   "latency_s": sub.number("latency_s", given.get("latency_s", 0.0), min_value=0.0)}
         values.update({k: sub.number(k, given.get(k, 0.0), min_value=0.0) for k in noise_keys})
-        sub.finish(known=_COMMON + noise_keys, what="key")
+        sub.finish(known=_COMMON + noise_keys + OPTIONAL_SENSORS.get(name, ()), what="key")
         for key, partner in _NEEDS:
             if values.get(key, 0.0) > 0 and not values.get(partner, 0.0) > 0:
                 raise sub.error(partner, f"expected a positive number with {key} > 0")
@@ -154,7 +170,7 @@ def sensor_config(table: dict | None, dt: float, control_period_s: float, source
                               f"expected the control rate {1 / control_period_s:g} Hz: the autopilot's control "
                               f"tick is slaved to the heading sensor (and it is the lockstep tick marker)")
         latency = _whole_steps(values["latency_s"], dt, source, sub.key("latency_s"), "latency")
-        specs[name] = SensorSpec(name, every, latency, {k: values[k] for k in noise_keys}, outages)
+        specs[name] = SensorSpec(name, every, latency, {k: values[k] for k in noise_keys}, outages, signed)
     root.finish(known=("seed", "preset") + tuple(SENSORS), what="sensor")
     if mode == "lockstep" and specs["heading"].outages:
         raise ConfigError(source, "sensors.heading.outages",
@@ -245,7 +261,8 @@ class SensorSuite:
 
     Reading values: gnss -> north_m, east_m, sog_mps, cog_rad, vn_mps, ve_mps (noisy position in the
     local frame; the emulator converts to geodetic); heading -> heading_rad, yaw_rate_radps;
-    rudder -> rudder_rad; shaft -> rpm. Call once per step with consecutive step numbers.
+    rudder -> rudder_rad; shaft -> rpm; compass -> heading_rad (magnetic), deviation_rad,
+    variation_rad. Call once per step with consecutive step numbers.
     """
 
     def __init__(self, config: SensorsConfig, faults=None):
@@ -287,12 +304,19 @@ class SensorSuite:
                     "yaw_rate_radps": truth.yaw_rate_radps + gauss("yaw_rate_noise_degps", math.pi / 180)}
         if name == "rudder":
             return {"rudder_rad": truth.rudder_rad + gauss("rudder_noise_deg", math.pi / 180)}
+        if name == "compass":
+            deviation, variation = (math.radians(spec.fields[k]) for k in ("deviation_deg", "variation_deg"))
+            return {"heading_rad": wrap_2pi(truth.heading_rad - variation - deviation
+                                            + gauss("heading_noise_deg", math.pi / 180)),
+                    "deviation_rad": deviation, "variation_rad": variation}
         return {"rpm": truth.rpm + gauss("rpm_noise")}
 
     def readings(self, step: int, t: float, truth: Truth) -> list:
         out = []
         for name in SENSORS:
-            spec = self.config.sensors[name]
+            spec = self.config.sensors.get(name)
+            if spec is None:  # an optional sensor not fitted
+                continue
             every, lat = spec.every_steps, spec.latency_steps
             queue = self._pending[name]
             # sample where a publish instant lies `lat` steps ahead; before the first such sample

@@ -36,6 +36,7 @@ import pathlib
 import time
 from dataclasses import dataclass
 
+from hil.wire.angles import wrap_2pi
 from hil.wire.errors import ConfigError, UserError
 from hil.bench.metrics import compute_metrics
 from hil.wire.records import write_faults_csv, write_metrics_json, write_states_csv
@@ -89,22 +90,25 @@ def autopilot_config_from_scenario(scenario: Scenario, ship=None) -> AutopilotCo
         switch_radius_lpp=r.switch_radius_lpp, los_radius_lpp=r.los_radius_lpp, wheel_over=r.wheel_over,
         turn_radius_m=(r.turn_radius_lpp * ship.Lpp) if r.turn_radius_lpp else None,
         wheel_over_lag_s=r.wheel_over_lag_s, course_change_indication_s=r.course_change_indication_s,
-        control_period_s=scenario.control_period_s, sources=bench_sources(),
+        control_period_s=scenario.control_period_s, sources=bench_sources(scenario.sensors),
         navigation=navigation_from_table(scenario.navigation, scenario.path), start_mode=scenario.start_mode,
         operator=scenario.operator)
 
 
-def bench_sources():
+def bench_sources(sensors: dict | None = None):
     """Whom the bench's autopilot believes: each quantity from the plant's device that makes it, at
     its default address (hil.wire.node.PLANT_DEVICES; a field configuration names its own devices,
     docs/field.md): the gyro's heading and rate, the GNSS receiver's position, the steering gear's
-    rudder angle, the engine controller's shaft speed."""
-    from hil.wire.node import ENGINE_ADDRESS, GNSS_ADDRESS, GYRO_ADDRESS, PLANT_ADDRESS
+    rudder angle, the engine controller's shaft speed; with a magnetic compass in the scenario's
+    `sensors` (``[sensors.compass]``), the compass as the heading monitor's second source."""
+    from hil.wire.node import COMPASS_ADDRESS, ENGINE_ADDRESS, GNSS_ADDRESS, GYRO_ADDRESS, PLANT_ADDRESS
 
     from autopilot.sources import source_policy_from_table
 
-    return source_policy_from_table({"heading": GYRO_ADDRESS, "position": GNSS_ADDRESS, "rudder": PLANT_ADDRESS,
-                                     "engine": ENGINE_ADDRESS})
+    table = {"heading": GYRO_ADDRESS, "position": GNSS_ADDRESS, "rudder": PLANT_ADDRESS, "engine": ENGINE_ADDRESS}
+    if "compass" in (sensors or {}):
+        table["heading_secondary"] = COMPASS_ADDRESS
+    return source_policy_from_table(table)
 
 
 class WireResolution:
@@ -140,6 +144,7 @@ class SensorInputs:
         self.heading = None   # (t, heading_rad, yaw_rate_radps)
         self.rudder_rad = None
         self.rpm = None
+        self.compass = None   # (t, true heading_rad): the magnetic compass made true, as the autopilot does
 
     def update(self, readings) -> None:
         wire = self.wire
@@ -155,14 +160,19 @@ class SensorInputs:
                 self.rudder_rad = wire("rudder_position", v["rudder_rad"])
             elif reading.sensor == "shaft":
                 self.rpm = wire("rpm", v["rpm"])
+            elif reading.sensor == "compass":
+                self.compass = (reading.t, wrap_2pi(wire("heading", v["heading_rad"]) + v["deviation_rad"]
+                                                    + v["variation_rad"]))
 
     def measurements(self, t: float) -> Measurements | None:
         if self.fix is None or self.heading is None:
             return None
         fix_t, lat, lon, sog, cog = self.fix
         heading_t, psi, rate = self.heading
+        second_t, second = self.compass if self.compass is not None else (None, None)
         return Measurements(t=t, lat_deg=lat, lon_deg=lon, heading_rad=psi, yaw_rate_radps=rate, sog_mps=sog,
-                            cog_rad=cog, rudder_rad=self.rudder_rad, rpm=self.rpm, fix_t=fix_t, heading_t=heading_t)
+                            cog_rad=cog, rudder_rad=self.rudder_rad, rpm=self.rpm, fix_t=fix_t, heading_t=heading_t,
+                            heading_secondary_rad=second, heading_secondary_t=second_t)
 
 
 @dataclass

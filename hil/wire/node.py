@@ -97,16 +97,19 @@ class PgnSchedule:
         self.periods = {pgn: 1.0 / hz for pgn, hz in rates_hz.items()}
         self._next: dict[int, float] = {}
 
-    def due(self, pgn: int, t: float) -> bool:
-        """True (and the next due instant set) when `pgn` may go out at `t`; True for a PGN not on it."""
+    def due(self, pgn: int, t: float, source: int | None = None) -> bool:
+        """True (and the next due instant set) when `pgn` may go out at `t` (from `source`: each
+        device of a program keeps its own instants, as the gyro's and the compass's 127250); True for
+        a PGN not on it."""
         period = self.periods.get(pgn)
         if period is None:
             return True
-        at = self._next.get(pgn)
+        key = pgn if source is None else (pgn, source)
+        at = self._next.get(key)
         if at is not None and t < at - 1e-9:
             return False
         following = (t if at is None else at) + period
-        self._next[pgn] = following if following > t + 1e-9 else t + period  # a period behind: afresh
+        self._next[key] = following if following > t + 1e-9 else t + period  # a period behind: afresh
         return True
 
 
@@ -380,22 +383,25 @@ class WireNode:
 
     # ------------------------------------------------------------------ send
     def encode(self, values: dict, out: list, destination: int | None = None, t: float | None = None,
-               limits: dict | None = None, device: n2k.AddressClaimer | None = None) -> None:
+               limits: dict | None = None, device: n2k.AddressClaimer | None = None,
+               fields: dict | None = None) -> None:
         """Append the frames carrying `values` from the address of `device` (one of ours; default the
         program's own, the first) to `out` (`destination` for a PDU1 message, `limits` as
-        `CanProfile.encode` takes them); with `t` (simulated s), nothing when their PGN is not due on
-        the schedule. A value the profile refuses (NaN, inf) is not sent, said on stderr and counted
+        `CanProfile.encode` takes them, and `fields`, DBC fields over the profile's constants); with
+        `t` (simulated s), nothing when their PGN is not due on the schedule (each device's own). A value the profile refuses (NaN, inf) is not sent, said on stderr and counted
         ``encode_refused``. A device that holds no address (it lost a contention and cannot move)
         must stay silent: nothing, counted ``no_address``."""
         device = self.devices[0] if device is None else device
         if not device.claimed:
             self.stats["no_address"] += 1
             return
-        if t is not None and self.schedule is not None and not all(self.schedule.due(pgn, t)
+        source = None if device is self.devices[0] else device.address
+        if t is not None and self.schedule is not None and not all(self.schedule.due(pgn, t, source)
                                                                    for pgn in self._pgns_of(values)):
             return
         try:
-            out.extend(self.profile.encode(values, device.address, destination=destination, limits=limits))
+            out.extend(self.profile.encode(values, device.address, destination=destination, limits=limits,
+                                           fields=fields))
         except CodecError as exc:
             self.stats["encode_refused"] += 1
             print(f"{self.program}: not sent ({exc})", file=sys.stderr)

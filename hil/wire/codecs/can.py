@@ -205,6 +205,7 @@ def _round_half_away(x: float) -> int:
 
 
 _NO_LIMITS: Mapping[str, float] = {}
+_NO_FIELDS: Mapping[str, float] = {}
 _RX_IDS_KEPT = 1024  # decode's cache of parsed 29-bit ids (a bus has a few dozen)
 
 
@@ -557,7 +558,8 @@ class CanProfile:
     # ------------------------------------------------------------------------------------- encode
     def encode(self, signal_values: Mapping[str, float | None], source_address: int,
                priority: int | None = None, destination: int | None = None,
-               limits: Mapping[str, float] | None = None) -> list[can.Message]:
+               limits: Mapping[str, float] | None = None,
+               fields: Mapping[str, float] | None = None) -> list[can.Message]:
         """Frames carrying `signal_values` (semantic name -> value in its unit, None = not available).
 
         Signals sharing a DBC message go in one frame; DBC signals not given get the profile's
@@ -571,6 +573,10 @@ class CanProfile:
         0.610865 rad, whose nearest 1e-4 rad code is 0.6109 rad = 35.002 deg), the code next to it
         toward zero is sent instead. A derived field (``sign_of``) follows the value as encoded, so a
         value that encodes as zero carries the field's ``zero`` choice.
+
+        `fields` (DBC field name -> physical value) set unmapped fields of the messages sent over the
+        profile's constants, for this call: a magnetic compass sends 127250 with ``Reference`` 1 and
+        its ``Deviation`` and ``Variation``. A name no message sent has raises CodecError.
         """
         keys = tuple(signal_values)
         plan = self._plans.get(keys)
@@ -594,10 +600,14 @@ class CanProfile:
                     raise CodecError(f"encode: {semantic} = {value!r} is not finite; send None for "
                                      "'not available'")
             values[semantic] = value
+        if fields:
+            unknown = set(fields) - {f for spec in specs for f in spec.fields}
+            if unknown:
+                raise CodecError(f"encode: no field {sorted(unknown)[0]!r} in {[spec.dbc_message.name for spec in specs]}")
         frames: list[can.Message] = []
         for spec in specs:
             frames.extend(self._encode_message(spec, values, signal_values, source_address,
-                                               priority, destination, limits or _NO_LIMITS))
+                                               priority, destination, limits or _NO_LIMITS, fields or _NO_FIELDS))
         return frames
 
     def _plan(self, keys: tuple) -> tuple:
@@ -617,7 +627,7 @@ class CanProfile:
         return plan
 
     def _encode_message(self, spec: _MessageSpec, values: dict, all_values: Mapping, source_address,
-                        priority, destination, limits: Mapping[str, float]):
+                        priority, destination, limits: Mapping[str, float], fields: Mapping[str, float] = _NO_FIELDS):
         if spec.constant_clamps:
             self.stats["clamped"] += spec.constant_clamps
         codes: dict[str, int] = {}  # derived and mapped codes over the layout's defaults
@@ -642,7 +652,7 @@ class CanProfile:
                 decoded = ((code * f.scale + f.offset) - offset) / gain
             codes[smap.signal] = code
             sent.setdefault(smap.semantic, decoded)
-        if spec.derived:
+        if spec.derived or fields:
             derived: dict[str, int] = {}
             for sname, rule in spec.derived.items():
                 v = sent.get(rule["sign_of"], all_values.get(rule["sign_of"]))
@@ -651,6 +661,9 @@ class CanProfile:
                 choice = rule.get("positive") if v > 0 else rule.get("negative") if v < 0 else rule.get("zero")
                 if choice is not None:
                     derived[sname] = to_raw(spec.fields[sname], float(choice))
+            for sname, value in fields.items():  # this call's DBC fields over the constants
+                if sname in spec.fields:
+                    derived[sname] = to_raw(spec.fields[sname], float(value))
             derived.update(codes)  # a mapped signal wins over a derived one
             codes = derived
         data = spec.layout.pack(codes)
