@@ -388,7 +388,8 @@ class WireNode:
         """Append the frames carrying `values` from the address of `device` (one of ours; default the
         program's own, the first) to `out` (`destination` for a PDU1 message, `limits` as
         `CanProfile.encode` takes them, and `fields`, DBC fields over the profile's constants); with
-        `t` (simulated s), nothing when their PGN is not due on the schedule (each device's own). A value the profile refuses (NaN, inf) is not sent, said on stderr and counted
+        `t` (simulated s), nothing when their PGN is not due on the schedule (each device's own).
+        A value the profile refuses (NaN, inf) is not sent, said on stderr and counted
         ``encode_refused``. A device that holds no address (it lost a contention and cannot move)
         must stay silent: nothing, counted ``no_address``."""
         device = self.devices[0] if device is None else device
