@@ -1,85 +1,204 @@
-"""The autopilot's safety fall-backs and the alerts that announce them, pure: `Supervisor.update(t,
-heading_t, fix_t) -> Supervision`, driven by the timestamps of the measurements, with no I/O and no
-clock. `autopilot.core.Autopilot.step` calls it on every tick, so the two-process autopilot, the
-in-process bench loop and the unit tests all run the same decisions; the process shell only reports
-the events (stderr, STATUSTEXT) and sends the orders the core decided.
+"""The autopilot's alerts and the safety fall-backs they announce, pure: the alert set of a track
+control system (IEC 62065, IMO MSC.74(69) Annex 2) with the IEC 62923 alert states, driven by the
+timestamps of the measurements, with no I/O and no clock. `autopilot.core.Autopilot.step` runs it on
+every tick (`Supervisor.update` before the control step: the fall-backs; `Supervisor.monitor` after
+it: the track-control alerts), so the two-process autopilot, the in-process bench loop and the unit
+tests all make the same decisions; the process shell only reports the events (stderr, STATUSTEXT,
+NMEA 2000 126983/126985) and passes in the acknowledgements (`Autopilot.acknowledge`).
+
+Alerts (`ALERTS`; limits in `AlertLimits`, autopilot parameters `ALRT_*`, docs/faults.md):
+
+| id | severity | raised when |
+|---|---|---|
+| heading_lost | alarm | the last heading older than `heading_timeout_s` (fall-back: midships, standby) |
+| position_lost | alarm | the last fix older than `position_timeout_s` (dead reckoning, then HEADING) |
+| heading_monitor | warning | two heading sources apart beyond `heading_monitor_deg` for the delay |
+| off_track | alarm | TRACK/NAV: abs(XTE) over `off_track_m` |
+| off_heading | alarm | engaged: heading away from the heading ordered beyond the limit for the delay |
+| course_difference | alarm | TRACK/NAV: heading away from the track course beyond the limit for the delay |
+| steering_failure | alarm | the rudder does not follow the order further than the gear's rate explains, or its feedback is lost |
+| propulsion_failure | alarm | shaft speed away from the rpm order beyond the limit for the delay |
+| low_speed | warning | TRACK/NAV: speed over ground under `low_speed_mps` for the delay |
+| wheel_over | warning | the early course-change indication before a wheel-over (guidance) |
+| end_of_track | warning | the last waypoint reached |
+| plant_link_lost | alarm | nothing at all (heading, fix, rudder, shaft) for `plant_link_timeout_s` |
+| plotter_lost | warning | a chart plotter's last leg older than `plotter_timeout_s` (then NAV -> HEADING) |
+| backup_navigator | alarm | an alarm left unacknowledged for `backup_navigator_s` (escalation) |
+
+`gnss_rejected` (a warning) is the navigation filter's condition, run through the same states.
+
+IEC 62923 states (`AlertMachine`): a condition raised makes an alarm or warning
+`active_unacknowledged`; an acknowledgement makes it `active_acknowledged`, and when the condition
+goes it is `normal`; a condition gone before the acknowledgement leaves it `rectified_unacknowledged`
+until acknowledged (then `normal`), or raised again (`active_unacknowledged`). A caution needs no
+acknowledgement: `active` and `normal`. Each `AlertEvent` is one state change, never one per tick;
+an alarm still `active_unacknowledged` is announced again every `alarm_repeat_s` (an event with
+`repeat` True, the same state: not a state change), and an alarm unacknowledged for
+`backup_navigator_s` raises `backup_navigator` (the back-up navigator alarm, MSC.74(69) Annex 2),
+which goes when no alarm waits for an acknowledgement any longer. Silencing is not modelled: the
+bench has no buzzer.
 
 Fall-backs:
 
 - heading lost: the last heading is older than `heading_timeout_s` (default 2 s). The core's mode
   machine (`autopilot.modes`) falls back to STANDBY, ordering rudder midships once with the last RPM
-  held (steering on a stale heading would turn the ship blind); alert `heading_lost` (an alarm). A
-  fresh heading clears the alert; the pilot stays in standby until the operator engages again.
+  held (steering on a stale heading would turn the ship blind). A fresh heading rectifies the alert;
+  the pilot stays in standby until the operator engages again.
 - position lost: the last GNSS fix is older than `position_timeout_s` (default 5 s). The navigation
   goes on carrying the last fix forward with the last ground velocity (dead reckoning), so steering
-  goes on; alert `position_lost` (a warning). A fresh fix clears it. Past the core's
-  `position_fallback_s` the mode machine drops TRACK/NAV to HEADING (`autopilot.modes`).
-
+  goes on; a fresh fix rectifies it. Past the core's `position_fallback_s` the mode machine drops
+  TRACK/NAV to HEADING on the present heading: heading control on the last course (`autopilot.modes`).
+- steering failure: the alarm, and the pilot does not fight a jammed rudder into a larger order:
+  while `steering_failure` is active the core holds its rudder order within the magnitude it had when
+  the alarm was raised (`Supervisor.steering_hold_rad`); smaller orders and the other side pass.
 - plotter lost: a chart plotter has given a leg (`autopilot.plotter`), and its last leg message is
   older than `plotter_timeout_s` (default 5 s; OpenCPN sends its route sentences about once a
   second): alert `plotter_lost` (a warning). The pilot goes on steering the last leg meanwhile; past
   the core's `plotter_fallback_s` NAV drops to HEADING (`autopilot.modes`). A fresh leg message
-  clears it; the pilot stays in HEADING until the operator engages NAV again.
-
+  rectifies it; the pilot stays in HEADING until the operator engages NAV again.
 - heading monitor: with a second heading source configured (a magnetic compass corrected to true,
   or a second gyro), the two headings differ by more than `heading_monitor_deg` (default 5 deg) for
-  at least `heading_monitor_delay_s` (default 5 s), both fresh: alert `heading_monitor` (a warning,
-  IEC 62065's heading monitor). Steering goes on on the first source: the monitor cannot tell which
-  one is wrong, the navigator can. It clears when they agree again, or the second source goes quiet.
+  at least `heading_monitor_delay_s` (default 5 s), both fresh. Steering goes on on the first source:
+  the monitor cannot tell which one is wrong, the navigator can. It is rectified when they agree
+  again, or the second source goes quiet.
 
-A timeout of None means never. "Older than" is inclusive: a heading exactly `heading_timeout_s` old is
-lost (with a nanosecond tolerance, so 14.9 - 9.9 counts as 5.0 in floats).
+`off_track` is not watched through a turn: from the leg switch at the wheel-over point (where the
+ship is off the new leg by design) until the ship is inside the limit of the new leg, at most
+`TURN_GRACE_S` (300 s); nor is `off_heading` in TRACK/NAV meanwhile (the LOS heading leads the turn
+by design). `course_difference` watches the turn, with its longer delay.
 
-Alerts: each has an id, a severity (IEC 62923 priorities: alarm, warning, caution), a short text (at
-most 50 characters, MAVLink STATUSTEXT's limit) and a state. An `AlertEvent` is one state change:
-`active` when raised, `normal` when the condition is gone: one event per change, never one per
-tick. (The full IEC 62923 states, acknowledgement and the other alert ids of a
-track control system extend this module.)
+The steering monitor (`steering_failure`) runs a model of the gear: a rudder moving towards the
+order at the gear's rated rate (`AutopilotConfig.rudder_rate_radps`; without one, SOLAS II-1/29's
+least: 35 deg on one side to 30 deg on the other in 28 s, 2.32 deg/s). The
+model starts from the feedback whenever the feedback is within `steering_limit_deg` of the order;
+the alarm needs the order and the feedback apart by more than the limit while the feedback is also
+more than the limit from where the rated gear would have brought it, for `steering_delay_s`. A gear
+slewing at its rate towards a large order is never a failure; a jammed, slow, silent or runaway gear
+is. Rudder feedback older than `rudder_feedback_timeout_s` (after it has been seen) is a failure too.
+
+A timeout or limit of None (0 in the parameters and the file) means never. "Older than" is inclusive:
+a heading exactly `heading_timeout_s` old is lost (with a nanosecond tolerance, so 14.9 - 9.9 counts
+as 5.0 in floats). Every text is at most 50 characters (MAVLink STATUSTEXT's limit).
 """
+
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 from hil.wire.angles import wrap_pi
 
 ALARM, WARNING, CAUTION = "alarm", "warning", "caution"
 SEVERITIES = (ALARM, WARNING, CAUTION)
-ACTIVE, NORMAL = "active", "normal"
+CATEGORY_A, CATEGORY_B = "A", "B"  # IEC 62923: A needs the task station's display to decide, B does not
+# IEC 62923 alert states; ACTIVE is a caution's (no acknowledgement) and a condition's, as the
+# navigation filter reports one (`AlertMachine.set` takes it)
+ACTIVE_UNACKNOWLEDGED, ACTIVE_ACKNOWLEDGED = "active_unacknowledged", "active_acknowledged"
+RECTIFIED_UNACKNOWLEDGED, NORMAL, ACTIVE = "rectified_unacknowledged", "normal", "active"
+STATES = (ACTIVE_UNACKNOWLEDGED, ACTIVE_ACKNOWLEDGED, RECTIFIED_UNACKNOWLEDGED, NORMAL, ACTIVE)
+ACTIVE_STATES = (ACTIVE_UNACKNOWLEDGED, ACTIVE_ACKNOWLEDGED, ACTIVE)
 _TOLERANCE_S = 1e-9  # ages computed as differences of float times: 14.9 - 9.9 < 5.0
+SOLAS_RUDDER_RATE_RADPS = math.radians(65.0 / 28.0)  # SOLAS II-1/29: 35 deg one side to 30 deg the other in 28 s
+TURN_GRACE_S = 300.0  # off_track is not watched in a turn longer than this (module doc)
+_CLEAR = 0.9  # a limit alert is rectified once back inside 90 % of its limit (no chatter on noise)
 
 
 @dataclass(frozen=True)
 class AlertSpec:
-    """One kind of alert: its id, severity, and the short texts for raised and cleared (<= 50 chars)."""
+    """One kind of alert: its id, severity, the short texts for raised and rectified (<= 50 chars),
+    and its IEC 62923 category."""
 
     id: str
     severity: str
     raised_text: str
     cleared_text: str
+    category: str = CATEGORY_A
 
     def __post_init__(self):
         if self.severity not in SEVERITIES:
             raise ValueError(f"alert {self.id}: severity must be one of {SEVERITIES}, got {self.severity!r}")
+        if self.category not in (CATEGORY_A, CATEGORY_B):
+            raise ValueError(f"alert {self.id}: category must be A or B, got {self.category!r}")
         for text in (self.raised_text, self.cleared_text):
             if len(text) > 50:
                 raise ValueError(f"alert {self.id}: text over 50 characters: {text!r}")
 
 
 HEADING_LOST = AlertSpec("heading_lost", ALARM, "Heading lost: rudder midships", "Heading back: engage to steer")
-POSITION_LOST = AlertSpec("position_lost", WARNING, "Position lost: dead reckoning", "Position back")
+POSITION_LOST = AlertSpec("position_lost", ALARM, "Position lost: dead reckoning", "Position back")
 HEADING_MONITOR = AlertSpec("heading_monitor", WARNING, "Heading monitor: sources disagree", "Heading sources agree")
+OFF_TRACK = AlertSpec("off_track", ALARM, "Off track: XTE over the limit", "Back on track")
+OFF_HEADING = AlertSpec("off_heading", ALARM, "Off heading: heading away from order", "Heading on order again")
+COURSE_DIFFERENCE = AlertSpec("course_difference", ALARM, "Course difference: heading off track",
+                              "Heading along the track again")
+STEERING_FAILURE = AlertSpec("steering_failure", ALARM, "Steering failure: rudder not following",
+                             "Rudder follows the order again")
+PROPULSION_FAILURE = AlertSpec("propulsion_failure", ALARM, "Propulsion failure: rpm not following",
+                               "Shaft speed follows the order again")
+LOW_SPEED = AlertSpec("low_speed", WARNING, "Low speed for track control", "Speed enough for track control")
+WHEEL_OVER = AlertSpec("wheel_over", WARNING, "Course change ahead: wheel over", "Course change under way",
+                       CATEGORY_B)
+END_OF_TRACK = AlertSpec("end_of_track", WARNING, "End of track: last waypoint", "Route active again", CATEGORY_B)
+PLANT_LINK_LOST = AlertSpec("plant_link_lost", ALARM, "No data from sensors or steering gear",
+                            "Sensor and steering data back")
+BACKUP_NAVIGATOR = AlertSpec("backup_navigator", ALARM, "Alarm unacknowledged: back-up navigator",
+                             "Alarms acknowledged", CATEGORY_B)
 PLOTTER_LOST = AlertSpec("plotter_lost", WARNING, "Plotter lost: no leg from the plotter", "Plotter back: engage NAV to follow")
-# raised by the navigation filter (autopilot.navigation.NavigationFilter), not by the Supervisor
+# raised by the navigation filter (autopilot.navigation.NavigationFilter), run through the Supervisor's states
 GNSS_REJECTED = AlertSpec("gnss_rejected", WARNING, "GNSS jumps rejected: filtered position", "GNSS fixes accepted again")
-ALERTS = {spec.id: spec for spec in (HEADING_LOST, POSITION_LOST, HEADING_MONITOR, PLOTTER_LOST)}
+ALERTS = {spec.id: spec for spec in (HEADING_LOST, POSITION_LOST, HEADING_MONITOR, OFF_TRACK, OFF_HEADING,
+                                     COURSE_DIFFERENCE, STEERING_FAILURE, PROPULSION_FAILURE, LOW_SPEED, WHEEL_OVER,
+                                     END_OF_TRACK, PLANT_LINK_LOST, BACKUP_NAVIGATOR, PLOTTER_LOST, GNSS_REJECTED)}
+
+
+def register(spec: AlertSpec) -> AlertSpec:
+    """Add an alert kind raised outside this module (another monitor's); the same spec twice is fine."""
+    known = ALERTS.setdefault(spec.id, spec)
+    if known != spec:
+        raise ValueError(f"alert {spec.id} registered twice with different specs")
+    return spec
+
+
+@dataclass(frozen=True)
+class AlertLimits:
+    """The limits of the track-control alerts (module doc); None: that alert never. The autopilot
+    parameters `ALRT_*` (`autopilot.params`) and the configuration's [alarms] table set them."""
+
+    off_track_m: float | None = 100.0            # abs(XTE) over this in TRACK/NAV
+    off_heading_deg: float | None = 20.0         # heading away from the heading ordered beyond this ...
+    off_heading_delay_s: float = 60.0            # ... for this long
+    course_difference_deg: float | None = 45.0   # heading away from the track course beyond this ...
+    course_difference_delay_s: float = 120.0     # ... for this long
+    steering_limit_deg: float | None = 5.0       # the rudder further than this from the order (and the model) ...
+    steering_delay_s: float = 5.0                # ... for this long
+    rudder_feedback_timeout_s: float | None = 2.0  # rudder feedback older than this
+    propulsion_limit_rpm: float | None = 10.0    # shaft speed further than this from the order ...
+    propulsion_delay_s: float = 30.0             # ... for this long
+    low_speed_mps: float | None = 1.0            # speed over ground under this in TRACK/NAV ...
+    low_speed_delay_s: float = 10.0              # ... for this long
+    plant_link_timeout_s: float | None = 3.0     # nothing at all from the plant for this long
+    alarm_repeat_s: float | None = 30.0          # an unacknowledged alarm announced again this often
+    backup_navigator_s: float | None = 60.0      # an alarm unacknowledged this long: back-up navigator alarm
+
+    def __post_init__(self):
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if value is None and "None" in str(f.type):
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"alert limit {f.name} must be a number >= 0, got {value!r}")
+            if value == 0 and "None" in str(f.type):
+                object.__setattr__(self, f.name, None)  # 0 in a file or a parameter: never
+            else:
+                object.__setattr__(self, f.name, float(value))
 
 
 @dataclass(frozen=True)
 class AlertEvent:
-    """One alert state change at time `t`: `text` is the short text (STATUSTEXT), `detail` the
-    operator's line (what happened and what the autopilot does about it)."""
+    """One alert state change at time `t` (or, `repeat` True, an unacknowledged alarm announced
+    again): `text` is the short text (STATUSTEXT, 126985), `detail` the operator's line (what
+    happened and what the autopilot does about it)."""
 
     t: float
     id: str
@@ -87,10 +206,109 @@ class AlertEvent:
     state: str
     text: str
     detail: str
+    category: str = CATEGORY_A
+    repeat: bool = False
 
     @property
     def active(self) -> bool:
-        return self.state == ACTIVE
+        """The condition is present (raised, acknowledged or not)."""
+        return self.state in ACTIVE_STATES
+
+    def as_record(self) -> dict:
+        """The metrics.json `alerts` entry: {t_s, id, severity, state, text}."""
+        return {"t_s": round(float(self.t), 3), "id": self.id, "severity": self.severity, "state": self.state,
+                "text": self.text}
+
+
+def alert_records(events) -> list:
+    """metrics.json's `alerts`: every state change (repeats left out), in order."""
+    return [e.as_record() for e in events if not e.repeat]
+
+
+class AlertMachine:
+    """The IEC 62923 states of every alert (module doc). `set` says a condition, `acknowledge` an
+    operator's acknowledgement, `escalate` the repeats and the back-up navigator alarm; each returns
+    the events it made."""
+
+    def __init__(self, repeat_s: float | None = 30.0, backup_s: float | None = 60.0):
+        self.repeat_s, self.backup_s = repeat_s, backup_s
+        self.state: dict[str, str] = {}          # id -> state (absent: normal)
+        self.condition: dict[str, bool] = {}
+        self.since: dict[str, float] = {}        # id -> when it last became active_unacknowledged
+        self.announced: dict[str, float] = {}    # id -> when it was last announced
+        self.text: dict[str, tuple] = {}         # id -> (text, detail) last said
+
+    def state_of(self, alert_id: str) -> str:
+        return self.state.get(alert_id, NORMAL)
+
+    def _event(self, t, spec: AlertSpec, state: str, text: str, detail: str, repeat=False) -> AlertEvent:
+        if not repeat:
+            self.state[spec.id] = state
+            if state == ACTIVE_UNACKNOWLEDGED:
+                self.since[spec.id] = t
+        self.announced[spec.id] = t
+        self.text[spec.id] = (text, detail)
+        return AlertEvent(t=t, id=spec.id, severity=spec.severity, state=state, text=text, detail=detail,
+                          category=spec.category, repeat=repeat)
+
+    def set(self, t: float, spec: AlertSpec, condition: bool, detail: str) -> AlertEvent | None:
+        """The condition of `spec` at `t`: the event when its state changes, else None."""
+        if self.condition.get(spec.id, False) == condition:
+            return None
+        self.condition[spec.id] = condition
+        state = self.state_of(spec.id)
+        text = spec.raised_text if condition else spec.cleared_text
+        if spec.severity == CAUTION:
+            return self._event(t, spec, ACTIVE if condition else NORMAL, text, detail)
+        if condition:
+            new = ACTIVE_UNACKNOWLEDGED
+        else:
+            new = NORMAL if state == ACTIVE_ACKNOWLEDGED else RECTIFIED_UNACKNOWLEDGED
+        return self._event(t, spec, new, text, detail)
+
+    def acknowledge(self, t: float, alert_id: str | None = None) -> list:
+        """Acknowledge `alert_id` (None: every alert waiting for one): the events it made (none when
+        nothing waited, or an unknown id)."""
+        out = []
+        ids = [alert_id] if alert_id is not None else list(self.state)
+        for aid in ids:
+            spec = ALERTS.get(aid)
+            state = self.state_of(aid)
+            if spec is None or state not in (ACTIVE_UNACKNOWLEDGED, RECTIFIED_UNACKNOWLEDGED):
+                continue
+            text, _ = self.text.get(aid, (spec.raised_text, ""))
+            if state == ACTIVE_UNACKNOWLEDGED:
+                out.append(self._event(t, spec, ACTIVE_ACKNOWLEDGED, text, f"{aid} acknowledged, still active"))
+            else:
+                out.append(self._event(t, spec, NORMAL, spec.cleared_text, f"{aid} acknowledged, rectified"))
+        return out
+
+    def waiting(self) -> list:
+        """Alarms waiting for an acknowledgement (active or rectified), the back-up alarm left out."""
+        return [aid for aid, state in self.state.items()
+                if state in (ACTIVE_UNACKNOWLEDGED, RECTIFIED_UNACKNOWLEDGED)
+                and ALERTS[aid].severity == ALARM and aid != BACKUP_NAVIGATOR.id]
+
+    def escalate(self, t: float, repeats: bool = True) -> list:
+        """The repeats due at `t` (with `repeats`) and the back-up navigator alarm (module doc)."""
+        out = []
+        if repeats and self.repeat_s is not None:
+            for aid, state in self.state.items():
+                if (state == ACTIVE_UNACKNOWLEDGED and ALERTS[aid].severity == ALARM
+                        and t - self.announced[aid] >= self.repeat_s - _TOLERANCE_S):
+                    text, detail = self.text[aid]
+                    out.append(self._event(t, ALERTS[aid], state, text, detail, repeat=True))
+        if self.backup_s is not None:
+            late = [aid for aid in self.waiting()
+                    if self.state[aid] == ACTIVE_UNACKNOWLEDGED
+                    and t - self.since[aid] >= self.backup_s - _TOLERANCE_S]
+            if late and not self.condition.get(BACKUP_NAVIGATOR.id):
+                out.append(self.set(t, BACKUP_NAVIGATOR, True,
+                                    f"{', '.join(late)} unacknowledged for {self.backup_s:.0f} s: "
+                                    "calling the back-up navigator"))
+            elif not self.waiting() and self.condition.get(BACKUP_NAVIGATOR.id):
+                out.append(self.set(t, BACKUP_NAVIGATOR, False, "no alarm waits for an acknowledgement"))
+        return out
 
 
 @dataclass(frozen=True)
@@ -101,6 +319,29 @@ class Supervision:
     position_lost: bool = False  # dead reckoning from the last fix
     plotter_lost: bool = False   # the plotter's leg is stale
     events: tuple = ()           # AlertEvent, in the order they happened
+
+
+@dataclass(frozen=True)
+class TrackFacts:
+    """What the track-control alerts watch at one tick, after the control step (`Supervisor.monitor`)."""
+
+    t: float
+    mode: str                       # autopilot.modes: standby, heading, track, nav
+    orders: bool                    # an order given this tick (False: the helm steers)
+    heading_rad: float
+    heading_order_rad: float | None = None  # the heading the pilot steers to (set heading, LOS heading)
+    xte_m: float | None = None
+    track_course_rad: float | None = None
+    sog_mps: float | None = None
+    rudder_order_rad: float | None = None
+    rudder_rad: float | None = None
+    rudder_t: float | None = None   # when the rudder feedback was measured (None: at t)
+    rpm_order: float | None = None
+    rpm: float | None = None
+    wheel_over: bool = False        # guidance's early course-change indication
+    leg_switched: bool = False      # the active leg changed at this tick (a turn begins)
+    end_of_track: bool = False      # the last waypoint reached
+    last_input_t: float | None = None  # the newest of every plant input's time (None: at t)
 
 
 def validate_timeout(name: str, value) -> float | None:
@@ -117,12 +358,30 @@ def timed_out(age_s: float, timeout_s: float | None) -> bool:
     return timeout_s is not None and age_s >= timeout_s - _TOLERANCE_S
 
 
+class _Delay:
+    """A condition that must hold for a delay: `hold(t, cond, delay)` True once it has held `delay`."""
+
+    def __init__(self):
+        self.since: float | None = None
+
+    def hold(self, t: float, cond: bool, delay_s: float) -> bool:
+        if not cond:
+            self.since = None
+            return False
+        if self.since is None:
+            self.since = t
+        return t - self.since >= delay_s - _TOLERANCE_S
+
+
 class Supervisor:
-    """The fall-back machine (module doc). Its only memory is which alerts are active."""
+    """The fall-back and alert machine (module doc): `update` before the control step, `monitor`
+    after it, `acknowledge` from the operator; `take_events` the events not yet returned by either
+    (acknowledgements between ticks)."""
 
     def __init__(self, heading_timeout_s: float | None = 2.0, position_timeout_s: float | None = 5.0, *,
                  heading_monitor_deg: float | None = 5.0, heading_monitor_delay_s: float = 5.0,
-                 plotter_timeout_s: float | None = 5.0):
+                 plotter_timeout_s: float | None = 5.0, limits: AlertLimits | None = None,
+                 rudder_rate_radps: float | None = None):
         self.heading_timeout_s = validate_timeout("heading_timeout_s", heading_timeout_s)
         self.position_timeout_s = validate_timeout("position_timeout_s", position_timeout_s)
         self.plotter_timeout_s = validate_timeout("plotter_timeout_s", plotter_timeout_s)
@@ -131,15 +390,56 @@ class Supervisor:
         if not (math.isfinite(heading_monitor_delay_s) and heading_monitor_delay_s >= 0):
             raise ValueError(f"heading_monitor_delay_s must be >= 0, got {heading_monitor_delay_s!r}")
         self.heading_monitor_delay_s = float(heading_monitor_delay_s)
-        self.active: dict[str, bool] = {alert_id: False for alert_id in ALERTS}
+        self.rudder_rate_radps = rudder_rate_radps
+        self.machine = AlertMachine()
+        self.limits = limits if limits is not None else AlertLimits()
+        self.active: dict[str, bool] = {alert_id: False for alert_id in ALERTS}  # the conditions
         self._disagree_since: float | None = None  # when the two headings last began to differ
+        self._pending: list = []  # events made between ticks (acknowledgements)
+        self._delays = {name: _Delay() for name in ("off_heading", "course_difference", "steering",
+                                                    "propulsion", "low_speed")}
+        self._gear_model: float | None = None  # where the rated gear would have the rudder (module doc)
+        self._monitor_t: float | None = None
+        self._track_armed_t: float | None = None  # off_track watched again after a turn (None: armed)
+        self.steering_hold_rad: float | None = None  # the order's bound while steering_failure is active
+
+    @property
+    def limits(self) -> AlertLimits:
+        return self._limits
+
+    @limits.setter
+    def limits(self, limits: AlertLimits) -> None:
+        self._limits = limits
+        self.machine.repeat_s, self.machine.backup_s = limits.alarm_repeat_s, limits.backup_navigator_s
+
+    def state_of(self, alert_id: str) -> str:
+        """The IEC 62923 state of an alert now."""
+        return self.machine.state_of(alert_id)
 
     def _change(self, spec: AlertSpec, active: bool, t: float, detail: str, events: list) -> None:
-        if self.active[spec.id] == active:
-            return
         self.active[spec.id] = active
-        events.append(AlertEvent(t=t, id=spec.id, severity=spec.severity, state=ACTIVE if active else NORMAL,
-                                 text=spec.raised_text if active else spec.cleared_text, detail=detail))
+        event = self.machine.set(t, spec, active, detail)
+        if event is not None:
+            events.append(event)
+
+    def condition(self, t: float, spec: AlertSpec, active: bool, detail: str) -> tuple:
+        """A condition another monitor found (the navigation filter's gnss_rejected, a chart
+        plotter's): the events it made, through the same states."""
+        register(spec)
+        events: list = []
+        self._change(spec, active, t, detail, events)
+        return tuple(events)
+
+    def acknowledge(self, t: float, alert_id: str | None = None) -> tuple:
+        """The operator acknowledges `alert_id` (None: all): the events, also kept for `take_events`."""
+        events = self.machine.acknowledge(t, alert_id)
+        events += [e for e in self.machine.escalate(t, repeats=False) if e is not None]
+        self._pending += events
+        return tuple(events)
+
+    def take_events(self) -> tuple:
+        events, self._pending = tuple(self._pending), []
+        return events
 
     def update(self, t: float, heading_t: float | None = None, fix_t: float | None = None, *,
                heading: float | None = None, heading_secondary: float | None = None,
@@ -194,3 +494,130 @@ class Supervisor:
             self._change(HEADING_MONITOR, True, t,
                          f"heading sources {math.degrees(apart):.1f} deg apart for "
                          f"{t - self._disagree_since:.1f} s: check the compasses (steering on the first)", events)
+
+    # ---------------------------------------------------------------- the track-control alerts
+    def limit_rudder(self, order_rad: float) -> float:
+        """The steering-failure fall-back (module doc): the order held within the magnitude it had
+        when the alarm was raised."""
+        hold = self.steering_hold_rad
+        if hold is None or not self.active[STEERING_FAILURE.id]:
+            return order_rad
+        return max(-hold, min(hold, order_rad))
+
+    def _limit(self, spec, t, value, limit, events, detail_on, detail_off, above=True) -> None:
+        """A limit alert with 10 % hysteresis: `value` over `limit` (under, with `above` False)."""
+        if limit is None or value is None:
+            self._change(spec, False, t, detail_off, events)
+            return
+        was = self.active[spec.id]
+        if above:
+            cond = value > limit or (was and value > _CLEAR * limit)
+        else:
+            cond = value < limit or (was and value < limit / _CLEAR)
+        self._change(spec, cond, t, detail_on if cond else detail_off, events)
+
+    def monitor(self, f: TrackFacts) -> tuple:
+        """The track-control alerts of one tick (module doc), and the escalation: the events."""
+        L = self.limits
+        t = f.t
+        events: list = list(self.take_events())
+        dt = 0.0 if self._monitor_t is None or not t > self._monitor_t else t - self._monitor_t
+        self._monitor_t = t
+        tracking = f.mode in ("track", "nav")
+        engaged = f.mode != "standby"
+        # off track: abs(XTE) over the limit, TRACK/NAV only; from a leg switch (a turn begins at
+        # the wheel-over point, off the new leg) until the ship is inside the limit of the new leg
+        # or TURN_GRACE_S have passed, not watched
+        xte = abs(f.xte_m) if (tracking and f.xte_m is not None) else None
+        if f.leg_switched and not self.active[OFF_TRACK.id]:
+            self._track_armed_t = t + TURN_GRACE_S
+        if self._track_armed_t is not None and (t >= self._track_armed_t or xte is None
+                                                or L.off_track_m is None or xte <= L.off_track_m):
+            self._track_armed_t = None
+        if self._track_armed_t is not None and tracking:
+            xte = None
+        self._limit(OFF_TRACK, t, xte, L.off_track_m, events,
+                    f"cross-track error {xte or 0.0:.0f} m over the limit {L.off_track_m or 0.0:.0f} m",
+                    "cross-track error back inside the limit")
+        # off heading: engaged, away from the heading ordered for the delay
+        in_turn = tracking and self._track_armed_t is not None
+        off = (abs(math.degrees(wrap_pi(f.heading_rad - f.heading_order_rad)))
+               if engaged and f.heading_order_rad is not None and not in_turn else None)
+        cond = (L.off_heading_deg is not None and off is not None
+                and (off > L.off_heading_deg or (self.active[OFF_HEADING.id] and off > _CLEAR * L.off_heading_deg)))
+        self._change(OFF_HEADING, self._delays["off_heading"].hold(t, cond, L.off_heading_delay_s), t,
+                     f"heading {off or 0.0:.0f} deg from the heading ordered for "
+                     f"{L.off_heading_delay_s:.0f} s" if cond else "heading on the order again", events)
+        # course difference: TRACK/NAV, heading away from the track course for the delay
+        diff = (abs(math.degrees(wrap_pi(f.heading_rad - f.track_course_rad)))
+                if tracking and f.track_course_rad is not None else None)
+        cond = (L.course_difference_deg is not None and diff is not None
+                and (diff > L.course_difference_deg
+                     or (self.active[COURSE_DIFFERENCE.id] and diff > _CLEAR * L.course_difference_deg)))
+        self._change(COURSE_DIFFERENCE, self._delays["course_difference"].hold(t, cond, L.course_difference_delay_s),
+                     t, f"heading {diff or 0.0:.0f} deg from the track course" if cond
+                     else "heading along the track course again", events)
+        self._steering(f, dt, events)
+        # propulsion: shaft speed away from the order for the delay
+        apart = abs(f.rpm_order - f.rpm) if (f.rpm_order is not None and f.rpm is not None) else None
+        cond = L.propulsion_limit_rpm is not None and apart is not None and apart > L.propulsion_limit_rpm
+        self._change(PROPULSION_FAILURE, self._delays["propulsion"].hold(t, cond, L.propulsion_delay_s), t,
+                     f"shaft {f.rpm or 0.0:.0f} rpm, ordered {f.rpm_order or 0.0:.0f} rpm" if cond
+                     else "shaft speed follows the order again", events)
+        # low speed: TRACK/NAV, under the minimum for the delay
+        cond = (tracking and L.low_speed_mps is not None and f.sog_mps is not None
+                and (f.sog_mps < L.low_speed_mps or (self.active[LOW_SPEED.id] and f.sog_mps < L.low_speed_mps / _CLEAR)))
+        self._change(LOW_SPEED, self._delays["low_speed"].hold(t, cond, L.low_speed_delay_s), t,
+                     f"speed {f.sog_mps or 0.0:.1f} m/s under {L.low_speed_mps or 0.0:.1f} m/s: track control "
+                     "needs steerage way" if cond else "speed enough for track control", events)
+        self._change(WHEEL_OVER, bool(tracking and f.wheel_over), t,
+                     "course change ahead: the turn starts at the wheel-over point" if f.wheel_over
+                     else "course change under way", events)
+        self._change(END_OF_TRACK, bool(f.end_of_track), t,
+                     "last waypoint reached: end of track, steering on" if f.end_of_track
+                     else "a route is active again", events)
+        link_age = t - (t if f.last_input_t is None else f.last_input_t)
+        lost = timed_out(link_age, L.plant_link_timeout_s)
+        self._change(PLANT_LINK_LOST, lost, t,
+                     f"nothing from the sensors or the steering gear for {link_age:.1f} s" if lost
+                     else "sensor and steering gear data back", events)
+        events += [e for e in self.machine.escalate(t) if e is not None]
+        return tuple(events)
+
+    def _steering(self, f: TrackFacts, dt: float, events: list) -> None:
+        """The steering monitor and its fall-back (module doc)."""
+        L = self.limits
+        t = f.t
+        if not f.orders or f.mode == "standby" or f.rudder_order_rad is None:
+            self._gear_model = None
+            self._delays["steering"].hold(t, False, 0.0)
+            self._change(STEERING_FAILURE, False, t, "no rudder order: steering monitor idle", events)
+            return
+        if f.rudder_rad is None:  # never any feedback: nothing to compare with
+            return
+        feedback_age = t - (t if f.rudder_t is None else f.rudder_t)
+        if timed_out(feedback_age, L.rudder_feedback_timeout_s):
+            if not self.active[STEERING_FAILURE.id]:
+                self.steering_hold_rad = abs(f.rudder_order_rad)
+            self._change(STEERING_FAILURE, True, t,
+                         f"no rudder feedback for {feedback_age:.1f} s: rudder order held", events)
+            return
+        if L.steering_limit_deg is None:
+            self._change(STEERING_FAILURE, False, t, "steering monitor off", events)
+            return
+        limit = math.radians(L.steering_limit_deg)
+        order, rudder = f.rudder_order_rad, f.rudder_rad
+        if self._gear_model is None or abs(order - rudder) <= limit:
+            self._gear_model = rudder
+        else:
+            step = (self.rudder_rate_radps or SOLAS_RUDDER_RATE_RADPS) * dt
+            self._gear_model += max(-step, min(step, order - self._gear_model))
+        cond = abs(order - rudder) > limit and abs(self._gear_model - rudder) > limit
+        failed = self._delays["steering"].hold(t, cond, L.steering_delay_s)
+        if failed and not self.active[STEERING_FAILURE.id]:
+            self.steering_hold_rad = abs(order)
+        if failed or not self.active[STEERING_FAILURE.id] or abs(order - rudder) <= limit:
+            self._change(STEERING_FAILURE, failed, t,
+                         f"rudder {math.degrees(rudder):.1f} deg, ordered {math.degrees(order):.1f} deg, for "
+                         f"{L.steering_delay_s:.0f} s beyond what the gear's rate explains: order held within "
+                         f"{math.degrees(abs(order)):.1f} deg" if failed else "rudder follows the order again", events)

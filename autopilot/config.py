@@ -1,7 +1,8 @@
 """The autopilot's own configuration file (field integration: no plant model, no scenario), and the
 gain-table parsing the bench shares when it builds an `AutopilotConfig` from a scenario.
 
-    [vessel]     lpp_m, rudder_limit_deg, rpm_max
+    [vessel]     lpp_m, rudder_limit_deg, rpm_max, rudder_rate_degps (optional: the gear's rated rate, the
+                 steering monitor's model)
     [origin]     lat_deg, lon_deg                      geodetic origin of the local NED frame
     [route]      waypoints_ne_m = [[n, e], ...] or waypoints_latlon_deg = [[lat, lon], ...];
                  switch_radius_lpp, los_radius_lpp, wheel_over, turn_radius_m, wheel_over_lag_s,
@@ -20,7 +21,9 @@ gain-table parsing the bench shares when it builds an `AutopilotConfig` from a s
                  `autopilot.modes`), 0 = never; the process's flags override the first two;
                  heading_monitor_deg (default 5, 0 = off), heading_monitor_delay_s (default 5);
                  plotter_timeout_s (default 5: alert plotter_lost), plotter_fallback_s (default 10:
-                 NAV -> HEADING), for a chart plotter's leg (`autopilot.plotter`)
+                 NAV -> HEADING), for a chart plotter's leg (`autopilot.plotter`);
+                 the track-control alerts' limits (`autopilot.alarms.AlertLimits`: off_track_m, ...,
+                 alarm_repeat_s, backup_navigator_s; 0 = never)
     [sources]    the accepted source of each quantity (`autopilot.sources`): heading, rate, position,
                  rudder, engine, heading_secondary, plotter (129284/129285/129283); an address (0x10) or "name:0x..." (ISO NAME);
                  a quantity left out is taken from any source
@@ -40,6 +43,7 @@ from hil.wire.errors import ConfigError
 from hil.wire.scenario import MODE_NAMES, operator_to_toml, parse_operator, parse_origin, parse_waypoints
 from hil.wire.schema import Table, read_toml
 
+from autopilot.alarms import AlertLimits
 from autopilot.core import CONTROLLER_KINDS, AutopilotConfig
 from autopilot.ilos import IlosGains
 from autopilot.navigation import FILTER_KINDS, NavigationConfig
@@ -125,6 +129,7 @@ def load_autopilot_config(path) -> AutopilotConfig:
     lpp = ve.number("lpp_m", positive=True)
     rudder_limit = math.radians(ve.number("rudder_limit_deg", positive=True, max_value=90.0))
     rpm_max = ve.number("rpm_max", positive=True)
+    rudder_rate = ve.number("rudder_rate_degps", None, positive=True)
     ve.finish()
 
     origin = parse_origin(root)
@@ -173,6 +178,9 @@ def load_autopilot_config(path) -> AutopilotConfig:
                                       ("plotter_fallback_s", 10.0))}
     timeouts["heading_monitor_deg"] = al.number("heading_monitor_deg", 5.0, min_value=0.0, max_value=180.0) or None
     timeouts["heading_monitor_delay_s"] = al.number("heading_monitor_delay_s", 5.0, min_value=0.0)
+    defaults = AlertLimits()
+    timeouts["alerts"] = AlertLimits(**{f.name: al.number(f.name, getattr(defaults, f.name) or 0.0, min_value=0.0)
+                                        for f in dataclasses.fields(AlertLimits)})
     al.finish()
     timeouts["sources"] = source_policy_from_table(root.raw("sources", None), path)
 
@@ -184,7 +192,8 @@ def load_autopilot_config(path) -> AutopilotConfig:
     return AutopilotConfig(waypoints_ne_m=waypoints, origin=origin, lpp_m=lpp, rudder_limit_rad=rudder_limit,
                            rpm_max=rpm_max, speed=speed, controller=kind, smc=gains["smc"], pid=gains["pid"],
                            ilos=gains["ilos"], control_period_s=1.0 / rate, velocity_tau_s=vel_tau,
-                           yaw_rate_tau_s=rate_tau, navigation=navigation, start_mode=start_mode, operator=operator,
+                           yaw_rate_tau_s=rate_tau, navigation=navigation,
+                           rudder_rate_radps=math.radians(rudder_rate) if rudder_rate else None, start_mode=start_mode, operator=operator,
                            **timeouts, **route_kw)
 
 
@@ -208,7 +217,9 @@ def autopilot_config_to_toml(config: AutopilotConfig) -> str:
     lines = ["# autopilot configuration (written by shiphil)", "[vessel]",
              f"lpp_m = {_toml_value(float(config.lpp_m))}",
              f"rudder_limit_deg = {_toml_value(math.degrees(config.rudder_limit_rad))}",
-             f"rpm_max = {_toml_value(float(config.rpm_max))}", "", "[origin]",
+             f"rpm_max = {_toml_value(float(config.rpm_max))}",
+             *([f"rudder_rate_degps = {_toml_value(math.degrees(config.rudder_rate_radps))}"]
+               if config.rudder_rate_radps else []), "", "[origin]",
              f"lat_deg = {_toml_value(float(config.origin.lat_deg))}",
              f"lon_deg = {_toml_value(float(config.origin.lon_deg))}", "", "[route]",
              f"waypoints_ne_m = {_toml_value([list(p) for p in config.waypoints_ne_m])}",
@@ -251,7 +262,9 @@ def autopilot_config_to_toml(config: AutopilotConfig) -> str:
               f"heading_monitor_delay_s = {_toml_value(float(config.heading_monitor_delay_s))}",
               f"position_fallback_s = {_toml_value(float(config.position_fallback_s or 0.0))}",
               f"plotter_timeout_s = {_toml_value(float(config.plotter_timeout_s or 0.0))}",
-              f"plotter_fallback_s = {_toml_value(float(config.plotter_fallback_s or 0.0))}", "",
+              f"plotter_fallback_s = {_toml_value(float(config.plotter_fallback_s or 0.0))}",
+              *[f"{f.name} = {_toml_value(float(getattr(config.alerts, f.name) or 0.0))}"
+                for f in dataclasses.fields(AlertLimits)], "",
               "[modes]", f"start_mode = {_toml_value(config.start_mode)}", ""]
     sources = source_policy_to_toml(config.sources)
     lines += navigation_to_toml(config.navigation) + [""]

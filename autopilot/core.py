@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 from hil.wire.geodesy import GeoOrigin
 
-from autopilot.alarms import Supervisor, timed_out, validate_timeout
+from autopilot.alarms import ALERTS, AlertLimits, AlertSpec, Supervisor, TrackFacts, timed_out, validate_timeout
 from autopilot.guidance import GuidanceConfig, GuidanceOutput, LosGuidance, validate_route
 from autopilot.ilos import IlosController, IlosGains
 from autopilot.navigation import Measurements, NavigationConfig, NavState, Plausibility, make_navigation
@@ -76,6 +76,8 @@ class AutopilotConfig:
     position_timeout_s: float | None = 5.0  # fix older than this: dead reckoning alert (None: never)
     heading_monitor_deg: float | None = 5.0  # two heading sources further apart than this: alert (None: never)
     heading_monitor_delay_s: float = 5.0  # ... for at least this long
+    alerts: AlertLimits = field(default_factory=AlertLimits)  # the track-control alerts' limits (autopilot.alarms)
+    rudder_rate_radps: float | None = None  # the steering gear's rated rate (the steering monitor's model)
     sources: SourcePolicy = field(default_factory=SourcePolicy)  # whom the process believes (autopilot.sources)
     navigation: NavigationConfig = field(default_factory=NavigationConfig)
     position_fallback_s: float | None = 30.0  # fix older than this: TRACK/NAV -> HEADING (None: never)
@@ -133,6 +135,14 @@ class Setpoints:
     route_len: int = 0  # waypoints in the active route (0: none)
 
 
+def last_input_t(meas: Measurements) -> float:
+    """The newest time anything came from the plant (heading, fix, rudder, shaft): the heading or the
+    fix stamped None count as measured now."""
+    times = [meas.t if x is None else x for x in (meas.heading_t, meas.fix_t)]
+    times += [x for x in (meas.rudder_t, meas.rpm_t) if x is not None]
+    return max(times)
+
+
 def make_controller(config: AutopilotConfig):
     if config.controller == "smc":
         return SlidingModeController(config.smc, config.rudder_limit_rad)
@@ -166,7 +176,8 @@ class Autopilot:
         self.supervisor = Supervisor(config.heading_timeout_s, config.position_timeout_s,
                                      heading_monitor_deg=config.heading_monitor_deg,
                                      heading_monitor_delay_s=config.heading_monitor_delay_s,
-                                     plotter_timeout_s=config.plotter_timeout_s)
+                                     plotter_timeout_s=config.plotter_timeout_s,
+                                     limits=config.alerts, rudder_rate_radps=config.rudder_rate_radps)
         self.leg_t: float | None = None  # when the plotter last gave (or repeated) the leg
         self.modes = ModeMachine(config.start_mode)
         self._timeline = list(config.operator)
@@ -327,6 +338,12 @@ class Autopilot:
         self.supervisor.heading_timeout_s = config.heading_timeout_s
         self.supervisor.position_timeout_s = config.position_timeout_s
         self.supervisor.plotter_timeout_s = config.plotter_timeout_s
+        self.supervisor.limits = config.alerts
+
+    def acknowledge(self, alert_id: str | None = None, t: float | None = None) -> tuple:
+        """The operator acknowledges an alert (None: every alert waiting for one; an id not waiting:
+        nothing): the IEC 62923 state changes, also in the next tick's `Setpoints.alerts`."""
+        return self.supervisor.acknowledge(self._now(t), alert_id)
 
     def apply(self, action, t: float | None = None) -> ModeEvent:
         """One operator action (`hil.wire.scenario.OperatorAction`)."""
@@ -348,6 +365,14 @@ class Autopilot:
         return self._note(t, False, f"Action refused: {kind}"[:50], f"operator action {kind!r} refused: unknown")
 
     # ------------------------------------------------------------------ the tick
+    def _navigation_alerts(self) -> tuple:
+        """The navigation filter's conditions (gnss_rejected), through the supervisor's states."""
+        events: tuple = ()
+        for e in self.navigation.take_alerts():
+            spec = ALERTS.get(e.id) or AlertSpec(e.id, e.severity, e.text[:50], e.text[:50])
+            events += self.supervisor.condition(e.t, spec, e.active, e.detail)
+        return events
+
     def step(self, meas: Measurements) -> Setpoints:
         meas = self.plausibility.screen(meas)  # implausible values out, counted; a refused fix ages
         nav = self.navigation.update(meas)
@@ -381,11 +406,11 @@ class Autopilot:
             rpm = self._rpm_order if self._rpm_order is not None else self.speed.step(nav.sog_mps, dt, nav.yaw_rate_radps)
         elif mode == HEADING:
             psi_d = self.modes.set_heading_rad
-            rudder = self.heading_pid.update(psi_d, nav.heading_rad, nav.yaw_rate_radps, dt)
+            rudder = self.supervisor.limit_rudder(self.heading_pid.update(psi_d, nav.heading_rad, nav.yaw_rate_radps, dt))
             rpm = self.speed.step(nav.sog_mps, dt, nav.yaw_rate_radps)
         else:
             steer = g if mode == TRACK else self.leg_guidance.update(nav.north_m, nav.east_m, nav.sog_mps)
-            rudder = self.controller.step(nav, steer, dt)
+            rudder = self.supervisor.limit_rudder(self.controller.step(nav, steer, dt))
             rpm = self.speed.step(nav.sog_mps, dt, nav.yaw_rate_radps)
             psi_d = getattr(self.controller, "psi_d", None)
             if psi_d is None:
@@ -400,8 +425,17 @@ class Autopilot:
                 rudder = self.weather.step(rudder, dt, nav.yaw_rate_radps)
         self._rpm_order = rpm
         self.nav, self.guidance_output = nav, g
+        heading_order = psi_d
         if psi_d is None:
             psi_d = g.psi_d_rad if g is not None else nav.heading_rad
+        alerts = sup.events + self._navigation_alerts() + self.supervisor.monitor(TrackFacts(
+            t=nav.t, mode=mode, orders=orders and mode != STANDBY, heading_rad=nav.heading_rad,
+            heading_order_rad=heading_order, xte_m=g.xte_m if g is not None else None,
+            track_course_rad=g.track_course_rad if g is not None else None, sog_mps=nav.sog_mps,
+            rudder_order_rad=rudder, rudder_rad=meas.rudder_rad, rudder_t=meas.rudder_t, rpm_order=rpm,
+            rpm=meas.rpm, wheel_over=g is not None and g.course_change_warning,
+            leg_switched=g is not None and g.switched,
+            end_of_track=g is not None and g.reached, last_input_t=last_input_t(meas)))
         return Setpoints(t=nav.t, rudder_order_rad=rudder, rpm_order=rpm,
                          xte_m=g.xte_m if g is not None else 0.0, wp_index=g.wp_index if g is not None else 0,
                          reached=g.reached if g is not None else False, psi_d_rad=psi_d,
@@ -412,7 +446,7 @@ class Autopilot:
                          time_to_wheel_over_s=g.time_to_wheel_over_s if g is not None else math.inf,
                          heading_lost=sup.heading_lost, position_lost=sup.position_lost,
                          plotter_lost=sup.plotter_lost,
-                         alerts=sup.events + tuple(self.navigation.take_alerts()),
+                         alerts=alerts,
                          mode=mode, orders=orders, mode_events=self.modes.take_events(),
                          set_heading_rad=self.modes.set_heading_rad if mode == HEADING else None,
                          route_len=len(self.route) if self.route is not None else 0)

@@ -97,6 +97,8 @@ class Measurements:
     heading_t: float | None = None
     heading_secondary_rad: float | None = None  # a second heading source (the heading monitor's), true
     heading_secondary_t: float | None = None    # when it was measured (None: at `t`)
+    rudder_t: float | None = None  # when `rudder_rad` was measured (None: at `t`; the steering monitor's)
+    rpm_t: float | None = None     # when `rpm` was measured (None: at `t`)
 
 
 @dataclass(frozen=True)

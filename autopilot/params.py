@@ -68,6 +68,23 @@ PARAMS: dict[str, ParamSpec] = {p.name: p for p in [
     ParamSpec("POS_FALLBACK", "position_fallback_s", "s", 0.0, 3600.0, "TRACK/NAV -> HEADING after this (0: never)"),
     ParamSpec("PLT_TIMEOUT", "plotter_timeout_s", "s", 0.0, 600.0, "plotter's leg lost after this (0: never)"),
     ParamSpec("PLT_FALLBACK", "plotter_fallback_s", "s", 0.0, 3600.0, "NAV -> HEADING after this (0: never)"),
+    # the track-control alerts' limits (autopilot.alarms.AlertLimits; 0: that alert never)
+    *[ParamSpec(name, f"alerts.{attr}", unit, lo, hi, doc) for name, attr, unit, lo, hi, doc in (
+        ("ALRT_XTE_M", "off_track_m", "m", 0.0, 10000.0, "off_track: abs(XTE) over this"),
+        ("ALRT_HDG_DEG", "off_heading_deg", "deg", 0.0, 180.0, "off_heading: heading from its order beyond this"),
+        ("ALRT_HDG_S", "off_heading_delay_s", "s", 0.0, 3600.0, "off_heading: ... for this long"),
+        ("ALRT_CRS_DEG", "course_difference_deg", "deg", 0.0, 180.0, "course_difference: heading from track course"),
+        ("ALRT_CRS_S", "course_difference_delay_s", "s", 0.0, 3600.0, "course_difference: ... for this long"),
+        ("ALRT_RUD_DEG", "steering_limit_deg", "deg", 0.0, 90.0, "steering_failure: rudder from order beyond this"),
+        ("ALRT_RUD_S", "steering_delay_s", "s", 0.0, 600.0, "steering_failure: ... for this long"),
+        ("ALRT_RUDFB_S", "rudder_feedback_timeout_s", "s", 0.0, 600.0, "steering_failure: no rudder feedback"),
+        ("ALRT_RPM", "propulsion_limit_rpm", "rpm", 0.0, 10000.0, "propulsion_failure: shaft from order beyond"),
+        ("ALRT_RPM_S", "propulsion_delay_s", "s", 0.0, 3600.0, "propulsion_failure: ... for this long"),
+        ("ALRT_SPD_MPS", "low_speed_mps", "m/s", 0.0, 30.0, "low_speed: speed over ground under this"),
+        ("ALRT_SPD_S", "low_speed_delay_s", "s", 0.0, 3600.0, "low_speed: ... for this long"),
+        ("ALRT_LINK_S", "plant_link_timeout_s", "s", 0.0, 600.0, "plant_link_lost: nothing for this long"),
+        ("ALRT_REPEAT_S", "alarm_repeat_s", "s", 0.0, 3600.0, "an unacknowledged alarm repeated this often"),
+        ("ALRT_BACKUP_S", "backup_navigator_s", "s", 0.0, 3600.0, "unacknowledged this long: back-up navigator"))],
 ]}
 NAMES = tuple(PARAMS)
 

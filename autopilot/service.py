@@ -97,7 +97,7 @@ from hil.wire.node import (AUTOPILOT_ADDRESS, AUTOPILOT_COMPONENT, AUTOPILOT_DEV
                            ENGINE_ADDRESS, MAV_SYSTEM, WireNode, pgn_schedule)
 from hil.wire.process import PhaseTimer, StopRequested, spin_polls_for
 
-from autopilot.alarms import ALARM, CAUTION, WARNING
+from autopilot.alarms import ACTIVE_UNACKNOWLEDGED, ALARM, CAUTION, WARNING
 from autopilot.core import Autopilot, AutopilotConfig, Setpoints
 from autopilot.modes import HEADING_LOST_CAUSE, PLOTTER_LOST_CAUSE, POSITION_LOST_CAUSE
 from autopilot.plotter import PlotterInput, reply_sentences
@@ -635,16 +635,18 @@ class AutopilotService:
 
     def report_alerts(self, events) -> None:
         """The core's alert events (`autopilot.alarms.AlertEvent`), raised or cleared, to the operator;
-        the raised ones counted by id in the stats."""
+        the raised ones counted by id in the stats, every state change kept for the stats file's
+        ``alerts`` (metrics.json's, `autopilot.alarms.AlertEvent.as_record`)."""
         for event in events:
-            if event.active:
+            if event.state == ACTIVE_UNACKNOWLEDGED and not event.repeat:
                 self.stats[event.id] += 1
             # the autopilot's own record (autopilot_stats.json), on its own clock: what it raised while
-            # nobody heard its STATUSTEXT (the plant gone) is kept too
-            self.alert_log.append({"t_s": event.t, "id": event.id, "severity": event.severity, "state": event.state,
-                                   "text": event.text})
-            self.alert(event.detail, event.text, MAV_SEVERITY_OF[event.severity] if event.active
-                       else MAV_SEVERITY_CLEARED)
+            # nobody heard its STATUSTEXT (the plant gone) is kept too; repeats are no state change
+            if not event.repeat:
+                self.alert_log.append(event.as_record())
+            word = "again: " if event.repeat else ""
+            self.alert(f"{event.id} {event.state}: {word}{event.detail}", event.text,
+                       MAV_SEVERITY_OF[event.severity] if event.active else MAV_SEVERITY_CLEARED)
 
     def report_modes(self, events) -> None:
         """The mode machine's events (`autopilot.modes.ModeEvent`): every transition and refusal on

@@ -75,8 +75,8 @@ def test_heading_monitor_raises_after_the_delay_and_clears():
         t = 0.1 * k
         second = math.radians(8.0) if 2.0 <= t < 12.0 else math.radians(3.0)  # 8 deg apart for 10 s, then 3
         events += sup.update(t, heading=0.0, heading_secondary=second, heading_secondary_t=t).events
-    assert [(round(e.t, 1), e.id, e.state) for e in events] == [(7.0, "heading_monitor", "active"),
-                                                               (12.0, "heading_monitor", "normal")]
+    assert [(round(e.t, 1), e.id, e.state) for e in events] == [(7.0, "heading_monitor", "active_unacknowledged"),
+                                                               (12.0, "heading_monitor", "rectified_unacknowledged")]
     assert events[0].severity == "warning" and "8.0 deg apart" in events[0].detail
 
 

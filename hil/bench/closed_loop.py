@@ -42,6 +42,7 @@ from hil.bench.metrics import compute_metrics
 from hil.wire.records import write_faults_csv, write_metrics_json, write_states_csv
 from hil.wire.scenario import Scenario
 
+from autopilot.alarms import alert_records
 from autopilot.config import all_gains, navigation_from_table
 from autopilot.core import Autopilot, AutopilotConfig
 from autopilot.navigation import Measurements
@@ -91,6 +92,7 @@ def autopilot_config_from_scenario(scenario: Scenario, ship=None) -> AutopilotCo
         turn_radius_m=(r.turn_radius_lpp * ship.Lpp) if r.turn_radius_lpp else None,
         wheel_over_lag_s=r.wheel_over_lag_s, course_change_indication_s=r.course_change_indication_s,
         control_period_s=scenario.control_period_s, sources=bench_sources(scenario.sensors),
+        rudder_rate_radps=ship.rudder_rate,
         navigation=navigation_from_table(scenario.navigation, scenario.path), start_mode=scenario.start_mode,
         operator=scenario.operator)
 
@@ -145,6 +147,7 @@ class SensorInputs:
         self.rudder_rad = None
         self.rpm = None
         self.compass = None   # (t, true heading_rad): the magnetic compass made true, as the autopilot does
+        self.rudder_t = self.rpm_t = None  # when the rudder angle and the shaft speed were published
 
     def update(self, readings) -> None:
         wire = self.wire
@@ -157,9 +160,9 @@ class SensorInputs:
             elif reading.sensor == "heading":
                 self.heading = (reading.t, wire("heading", v["heading_rad"]), wire("yaw_rate", v["yaw_rate_radps"]))
             elif reading.sensor == "rudder":
-                self.rudder_rad = wire("rudder_position", v["rudder_rad"])
+                self.rudder_rad, self.rudder_t = wire("rudder_position", v["rudder_rad"]), reading.t
             elif reading.sensor == "shaft":
-                self.rpm = wire("rpm", v["rpm"])
+                self.rpm, self.rpm_t = wire("rpm", v["rpm"]), reading.t
             elif reading.sensor == "compass":
                 self.compass = (reading.t, wrap_2pi(wire("heading", v["heading_rad"]) + v["deviation_rad"]
                                                     + v["variation_rad"]))
@@ -172,7 +175,8 @@ class SensorInputs:
         second_t, second = self.compass if self.compass is not None else (None, None)
         return Measurements(t=t, lat_deg=lat, lon_deg=lon, heading_rad=psi, yaw_rate_radps=rate, sog_mps=sog,
                             cog_rad=cog, rudder_rad=self.rudder_rad, rpm=self.rpm, fix_t=fix_t, heading_t=heading_t,
-                            heading_secondary_rad=second, heading_secondary_t=second_t)
+                            heading_secondary_rad=second, heading_secondary_t=second_t,
+                            rudder_t=self.rudder_t, rpm_t=self.rpm_t)
 
 
 @dataclass
@@ -184,6 +188,7 @@ class RunResult:
     wall_time_s: float
     measurements: list   # the Measurements of every tick the autopilot stepped on, in order
     mode_events: tuple = ()  # autopilot.modes.ModeEvent of the run, in order
+    alerts: tuple = ()  # autopilot.alarms.AlertEvent of the run (state changes and repeats), in order
 
 
 def run_metrics(rows, scenario: Scenario, config: AutopilotConfig, ship_name: str,
@@ -222,7 +227,7 @@ def run_in_process(scenario: Scenario) -> RunResult:
     # until the autopilot's first answer the orders hold what the ship does at the start, as the
     # plant-emulator's do; XTE and waypoint as the plant records them before any report
     rudder_order, rpm_order, xte_m, wp_index = st.delta, st.n * 60.0, 0.0, 1
-    rows, measurements, events = [], [], []
+    rows, measurements, events, alerts = [], [], [], []
     step = 0
     wall0 = time.perf_counter()
     while True:
@@ -235,6 +240,7 @@ def run_in_process(scenario: Scenario) -> RunResult:
                 sp = autopilot.step(meas)
                 measurements.append(meas)
                 events.extend(sp.mode_events)
+                alerts.extend(sp.alerts)
                 if sp.orders:  # the orders as the plant receives them (127245 angle order, TSC1)
                     rudder_order = wire("rudder_order", sp.rudder_order_rad)
                     rpm_order = wire("rpm_order", sp.rpm_order)
@@ -248,8 +254,9 @@ def run_in_process(scenario: Scenario) -> RunResult:
         sim.step(rudder_order, rpm_order / 60.0)
         step += 1
     wall = time.perf_counter() - wall0
-    return RunResult(scenario, config, rows, run_metrics(rows, scenario, config, ship.name, ship.rudder_rate), wall,
-                     measurements, tuple(events))
+    metrics = run_metrics(rows, scenario, config, ship.name, ship.rudder_rate)
+    metrics["alerts"] = alert_records(alerts)
+    return RunResult(scenario, config, rows, metrics, wall, measurements, tuple(events), tuple(alerts))
 
 
 def run_in_process_to_dir(scenario: Scenario, out_dir) -> dict:

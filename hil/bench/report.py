@@ -261,7 +261,7 @@ def write_report_md(out_dir, info: RunInfo, metrics: dict, source: str | None = 
         lines += [f"Rebuilt: {source}.", ""]
     lines += ["## Metrics", "", "| metric | value |", "|---|---|"]
     for key, value in metrics.items():
-        if key in ("legs", "faults"):
+        if key in ("legs", "faults", "alerts"):
             continue
         lines.append(f"| {key} | {_fmt(value)} |")
     legs = metrics.get("legs") or []
@@ -278,6 +278,12 @@ def write_report_md(out_dir, info: RunInfo, metrics: dict, source: str | None = 
             fields = ", ".join(f"{k} = {_fmt(v)}" for k, v in f.items() if k not in ("kind", "start_s", "end_s"))
             lines.append(f"| {f['kind']} | {_fmt(f['start_s'])} | {'end of run' if f.get('end_s') is None else _fmt(f['end_s'])} "
                          f"| {fields or '-'} |")
+    states = metrics.get("alerts") or []
+    if states and isinstance(states, list) and isinstance(states[0], dict):
+        lines += ["", "## Alert states (IEC 62923: every change)", "", "| t (s) | id | severity | state | text |",
+                  "|---|---|---|---|---|"]
+        lines += [f"| {_fmt(a.get('t_s'))} | {a.get('id')} | {a.get('severity')} | {a.get('state')} | {a.get('text')} |"
+                  for a in states]
     alerts = run_alerts(out_dir)
     if alerts:
         lines += ["", "## Alerts (the autopilot's STATUSTEXT, as in mavlink.tlog)", "", "| t (s) | severity | text |",

@@ -105,6 +105,17 @@ TIMING_KEYS = ("latency_p50_ms", "latency_p99_ms", "latency_max_ms", "jitter_p50
                "late_ticks", "late_tick_tolerance_ms", "tick_late_p99_ms", "tick_late_max_ms")
 
 
+def autopilot_alerts(out_dir) -> list:
+    """metrics.json's ``alerts`` of a two-process run: every alert state change the autopilot kept
+    in its stats file (``autopilot_stats.json``), {t_s, id, severity, state, text}; empty without it."""
+    path = pathlib.Path(out_dir) / "autopilot_stats.json"
+    try:
+        alerts = json.loads(path.read_text()).get("alerts")
+    except (OSError, ValueError, AttributeError):
+        return []
+    return alerts if isinstance(alerts, list) else []
+
+
 def run_figures(mode: str | None, speed: float | None, stats: dict | None, host_steal_ms: float | None) -> dict:
     """The metrics.json keys of a two-process run beyond the track metrics, in their order: ``mode``;
     realtime/accelerated ``speed``, the plant's latency and jitter summaries (`stats`, its
@@ -621,6 +632,7 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
         write_manifest(out, info)  # so `hil report DIR` finds it
     metrics.update(run_figures(mode, speed, stats, host_steal_ms))
     kills.apply_to(metrics.get("faults") or [])
+    metrics["alerts"] = autopilot_alerts(out)
     write_metrics_json(out / "metrics.json", metrics)
     write_faults_csv(out / "faults.csv", metrics.get("faults") or [])
     if report:
