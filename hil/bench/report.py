@@ -539,9 +539,10 @@ def rebuilt_metrics(out_dir, rows, scenario, info: RunInfo) -> dict:
     """The metrics of a run rebuilt from its records, as `hil run` computed them: the track metrics
     of `rows` (`hil.bench.closed_loop.run_metrics`: scenario, controller, ship, speed setpoint), then
     the run's own figures (`run_figures`: mode, lockstep time-outs, realtime timing) from
-    `plant_stats.json` and the manifest, where the directory has them."""
+    `plant_stats.json` and the manifest, where the directory has them, and the ``alerts`` from
+    `autopilot_stats.json`."""
     from hil.bench.closed_loop import autopilot_config_from_scenario, load_scenario_ship, run_metrics
-    from hil.bench.runner import run_figures
+    from hil.bench.runner import autopilot_alerts, run_figures
 
     if info.extra.get("controller"):  # `hil run --controller` overrides the file's
         scenario = scenario.with_controller(info.extra["controller"])
@@ -550,6 +551,7 @@ def rebuilt_metrics(out_dir, rows, scenario, info: RunInfo) -> dict:
     stats_path = pathlib.Path(out_dir) / "plant_stats.json"
     stats = json.loads(stats_path.read_text()) if stats_path.exists() else None
     metrics.update(run_figures(info.mode or None, info.extra.get("speed"), stats, info.extra.get("host_steal_ms")))
+    metrics["alerts"] = autopilot_alerts(out_dir)  # the autopilot's alert states, as the run kept them
     return metrics
 
 
