@@ -49,8 +49,11 @@ Fall-backs:
   goes on; a fresh fix rectifies it. Past the core's `position_fallback_s` the mode machine drops
   TRACK/NAV to HEADING on the present heading: heading control on the last course (`autopilot.modes`).
 - steering failure: the alarm, and the pilot does not fight a jammed rudder into a larger order:
-  while `steering_failure` is active the core holds its rudder order within the magnitude it had when
-  the alarm was raised (`Supervisor.steering_hold_rad`); smaller orders and the other side pass.
+  while `steering_failure` is active the core holds its rudder order within the rudder's angle at
+  the alarm plus `steering_limit_deg`, either side (`Supervisor.steering_hold_rad`; with the feedback
+  lost, within the order at the alarm). The alarm is rectified when the gear answers again: the
+  rudder has moved half the limit from where it stood, or stands within half the limit of the order;
+  the order is free again from then on.
 - plotter lost: a chart plotter has given a leg (`autopilot.plotter`), and its last leg message is
   older than `plotter_timeout_s` (default 5 s; OpenCPN sends its route sentences about once a
   second): alert `plotter_lost` (a warning). The pilot goes on steering the last leg meanwhile; past
@@ -85,6 +88,7 @@ as 5.0 in floats). Every text is at most 50 characters (MAVLink STATUSTEXT's lim
 from __future__ import annotations
 
 import math
+import zlib
 from dataclasses import dataclass, fields
 
 from hil.wire.angles import wrap_pi
@@ -150,6 +154,17 @@ GNSS_REJECTED = AlertSpec("gnss_rejected", WARNING, "GNSS jumps rejected: filter
 ALERTS = {spec.id: spec for spec in (HEADING_LOST, POSITION_LOST, HEADING_MONITOR, OFF_TRACK, OFF_HEADING,
                                      COURSE_DIFFERENCE, STEERING_FAILURE, PROPULSION_FAILURE, LOW_SPEED, WHEEL_OVER,
                                      END_OF_TRACK, PLANT_LINK_LOST, BACKUP_NAVIGATOR, PLOTTER_LOST, GNSS_REJECTED)}
+
+
+def alert_number(alert_id: str) -> int:
+    """The alert's number on the wire (NMEA 2000 126983's Alert ID, the ground station's
+    acknowledgement): a 16-bit CRC of the id, so every program computes the same without a table."""
+    return (zlib.crc32(alert_id.encode("ascii")) & 0xFFFF) or 1
+
+
+def alert_of_number(number) -> str | None:
+    """The alert id a wire number names (None: none of ours)."""
+    return next((aid for aid in ALERTS if alert_number(aid) == number), None)
 
 
 def register(spec: AlertSpec) -> AlertSpec:
@@ -402,6 +417,7 @@ class Supervisor:
         self._monitor_t: float | None = None
         self._track_armed_t: float | None = None  # off_track watched again after a turn (None: armed)
         self.steering_hold_rad: float | None = None  # the order's bound while steering_failure is active
+        self._jam_rad: float | None = None  # where the rudder stood when steering_failure was raised
 
     @property
     def limits(self) -> AlertLimits:
@@ -416,9 +432,13 @@ class Supervisor:
         """The IEC 62923 state of an alert now."""
         return self.machine.state_of(alert_id)
 
-    def _change(self, spec: AlertSpec, active: bool, t: float, detail: str, events: list) -> None:
+    def _change(self, spec: AlertSpec, active: bool, t: float, detail, events: list) -> None:
+        """The condition of `spec` now; `detail` a text or a function making it (called only on a
+        change: the monitor runs every tick)."""
         self.active[spec.id] = active
-        event = self.machine.set(t, spec, active, detail)
+        if self.machine.condition.get(spec.id, False) == active:
+            return
+        event = self.machine.set(t, spec, active, detail() if callable(detail) else detail)
         if event is not None:
             events.append(event)
 
@@ -537,7 +557,7 @@ class Supervisor:
         if self._track_armed_t is not None and tracking:
             xte = None
         self._limit(OFF_TRACK, t, xte, L.off_track_m, events,
-                    f"cross-track error {xte or 0.0:.0f} m over the limit {L.off_track_m or 0.0:.0f} m",
+                    lambda: f"cross-track error {xte or 0.0:.0f} m over the limit {L.off_track_m or 0.0:.0f} m",
                     "cross-track error back inside the limit")
         # off heading: engaged, away from the heading ordered for the delay
         in_turn = tracking and self._track_armed_t is not None
@@ -546,7 +566,7 @@ class Supervisor:
         cond = (L.off_heading_deg is not None and off is not None
                 and (off > L.off_heading_deg or (self.active[OFF_HEADING.id] and off > _CLEAR * L.off_heading_deg)))
         self._change(OFF_HEADING, self._delays["off_heading"].hold(t, cond, L.off_heading_delay_s), t,
-                     f"heading {off or 0.0:.0f} deg from the heading ordered for "
+                     lambda: f"heading {off or 0.0:.0f} deg from the heading ordered for "
                      f"{L.off_heading_delay_s:.0f} s" if cond else "heading on the order again", events)
         # course difference: TRACK/NAV, heading away from the track course for the delay
         diff = (abs(math.degrees(wrap_pi(f.heading_rad - f.track_course_rad)))
@@ -555,20 +575,20 @@ class Supervisor:
                 and (diff > L.course_difference_deg
                      or (self.active[COURSE_DIFFERENCE.id] and diff > _CLEAR * L.course_difference_deg)))
         self._change(COURSE_DIFFERENCE, self._delays["course_difference"].hold(t, cond, L.course_difference_delay_s),
-                     t, f"heading {diff or 0.0:.0f} deg from the track course" if cond
+                     t, lambda: f"heading {diff or 0.0:.0f} deg from the track course" if cond
                      else "heading along the track course again", events)
         self._steering(f, dt, events)
         # propulsion: shaft speed away from the order for the delay
         apart = abs(f.rpm_order - f.rpm) if (f.rpm_order is not None and f.rpm is not None) else None
         cond = L.propulsion_limit_rpm is not None and apart is not None and apart > L.propulsion_limit_rpm
         self._change(PROPULSION_FAILURE, self._delays["propulsion"].hold(t, cond, L.propulsion_delay_s), t,
-                     f"shaft {f.rpm or 0.0:.0f} rpm, ordered {f.rpm_order or 0.0:.0f} rpm" if cond
+                     lambda: f"shaft {f.rpm or 0.0:.0f} rpm, ordered {f.rpm_order or 0.0:.0f} rpm" if cond
                      else "shaft speed follows the order again", events)
         # low speed: TRACK/NAV, under the minimum for the delay
         cond = (tracking and L.low_speed_mps is not None and f.sog_mps is not None
                 and (f.sog_mps < L.low_speed_mps or (self.active[LOW_SPEED.id] and f.sog_mps < L.low_speed_mps / _CLEAR)))
         self._change(LOW_SPEED, self._delays["low_speed"].hold(t, cond, L.low_speed_delay_s), t,
-                     f"speed {f.sog_mps or 0.0:.1f} m/s under {L.low_speed_mps or 0.0:.1f} m/s: track control "
+                     lambda: f"speed {f.sog_mps or 0.0:.1f} m/s under {L.low_speed_mps or 0.0:.1f} m/s: track control "
                      "needs steerage way" if cond else "speed enough for track control", events)
         self._change(WHEEL_OVER, bool(tracking and f.wheel_over), t,
                      "course change ahead: the turn starts at the wheel-over point" if f.wheel_over
@@ -579,7 +599,7 @@ class Supervisor:
         link_age = t - (t if f.last_input_t is None else f.last_input_t)
         lost = timed_out(link_age, L.plant_link_timeout_s)
         self._change(PLANT_LINK_LOST, lost, t,
-                     f"nothing from the sensors or the steering gear for {link_age:.1f} s" if lost
+                     lambda: f"nothing from the sensors or the steering gear for {link_age:.1f} s" if lost
                      else "sensor and steering gear data back", events)
         events += [e for e in self.machine.escalate(t) if e is not None]
         return tuple(events)
@@ -598,7 +618,7 @@ class Supervisor:
         feedback_age = t - (t if f.rudder_t is None else f.rudder_t)
         if timed_out(feedback_age, L.rudder_feedback_timeout_s):
             if not self.active[STEERING_FAILURE.id]:
-                self.steering_hold_rad = abs(f.rudder_order_rad)
+                self.steering_hold_rad, self._jam_rad = abs(f.rudder_order_rad), None
             self._change(STEERING_FAILURE, True, t,
                          f"no rudder feedback for {feedback_age:.1f} s: rudder order held", events)
             return
@@ -612,12 +632,19 @@ class Supervisor:
         else:
             step = (self.rudder_rate_radps or SOLAS_RUDDER_RATE_RADPS) * dt
             self._gear_model += max(-step, min(step, order - self._gear_model))
+        if self.active[STEERING_FAILURE.id]:
+            # raised: rectified once the gear answers again (the rudder has moved half the limit from
+            # where it stood, or stands where it is ordered), the order held meanwhile
+            jam = self._jam_rad if self._jam_rad is not None else rudder
+            if abs(rudder - jam) > 0.5 * limit or abs(order - rudder) <= 0.5 * limit:
+                self._delays["steering"].hold(t, False, 0.0)
+                self._change(STEERING_FAILURE, False, t, "rudder follows the order again", events)
+            return
         cond = abs(order - rudder) > limit and abs(self._gear_model - rudder) > limit
-        failed = self._delays["steering"].hold(t, cond, L.steering_delay_s)
-        if failed and not self.active[STEERING_FAILURE.id]:
-            self.steering_hold_rad = abs(order)
-        if failed or not self.active[STEERING_FAILURE.id] or abs(order - rudder) <= limit:
-            self._change(STEERING_FAILURE, failed, t,
+        if self._delays["steering"].hold(t, cond, L.steering_delay_s):
+            self._jam_rad = rudder
+            self.steering_hold_rad = abs(rudder) + limit
+            self._change(STEERING_FAILURE, True, t,
                          f"rudder {math.degrees(rudder):.1f} deg, ordered {math.degrees(order):.1f} deg, for "
                          f"{L.steering_delay_s:.0f} s beyond what the gear's rate explains: order held within "
-                         f"{math.degrees(abs(order)):.1f} deg" if failed else "rudder follows the order again", events)
+                         f"{math.degrees(self.steering_hold_rad):.1f} deg", events)

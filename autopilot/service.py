@@ -42,14 +42,21 @@ never sleeps. ``--output-phase-ms 0`` sends as soon as ready. Lockstep never hol
 Fall-backs: decided by the core (`autopilot.alarms`, through `Autopilot.step`), reported here.
 Heading lost (realtime/accelerated): the tick is slaved to the heading, so when none comes for the
 heading timeout (``--heading-timeout-ms``, default 2000 ms of simulated time, into
-`AutopilotConfig.heading_timeout_s`) the service steps the core once at that instant with the last
-measurements (`supervise`); the core orders midships with the RPM held, which goes out once, with
-an alert; steering resumes with the next heading. Lockstep never times out: there the plant sets
-the pace. Position lost (every mode, simulated time): the core alerts when the last new fix is
-older than ``--position-timeout-ms`` (default 5000 ms) and dead-reckons meanwhile; a second alert
-says when a fix is back. Each alert event is a line on stderr and a STATUSTEXT (severity CRITICAL
-for an alarm such as the heading, WARNING for a warning such as the position, NOTICE when back) on
-the MAVLink link and to the ground station.
+`AutopilotConfig.heading_timeout_s`) the service steps the core at that instant with the last
+measurements (`supervise`), and every second of silence after; the core orders midships with the
+RPM held, which goes out once, with an alert; steering resumes with the next heading. Lockstep never
+times out: there the plant sets the pace. Position lost (every mode, simulated time): the core
+alerts when the last new fix is older than ``--position-timeout-ms`` (default 5000 ms) and
+dead-reckons meanwhile.
+
+Alerts (`autopilot.alarms`, docs/faults.md): each state change of the core's alert set is a line on
+stderr (the id, its number, the IEC 62923 state, what happened), a STATUSTEXT (severity CRITICAL for
+an alarm, WARNING for a warning, NOTICE for a caution or when rectified) on the MAVLink link and to
+the ground station, and NMEA 2000 126983 Alert + 126985 Alert Text on the bus
+(`hil.wire.codecs.n2k_alerts`); an unacknowledged alarm's repeats go out the same way. Every state
+change is kept for the stats file (``alerts``: metrics.json's). Acknowledgements: a 126984 Alert
+Response naming one of our alerts and our NAME, or MAV_CMD_USER_1 from a ground station
+(`autopilot.vehicle`); the new state goes out at the next tick.
 
 Start-up: until the first heading comes in, a HEARTBEAT every 0.25 s of wall time (then once per
 simulated second, as above), so a plant-emulator or ground station started after the autopilot finds
@@ -90,6 +97,8 @@ from hil.wire.angles import wrap_2pi, wrap_pi
 from hil.wire.clock import make_clock
 from hil.wire.realtime import IdleCollector
 from hil.wire.codecs import mavlink as mav
+from hil.wire.codecs import n2k_alerts as na
+from hil.wire.codecs import nmea2000 as n2k
 from hil.wire.errors import UserError
 from hil.wire.geodesy import to_geodetic, to_local
 from hil.wire.links import UNSIGNED_ALLOWED, open_mavlink
@@ -97,7 +106,8 @@ from hil.wire.node import (AUTOPILOT_ADDRESS, AUTOPILOT_COMPONENT, AUTOPILOT_DEV
                            ENGINE_ADDRESS, MAV_SYSTEM, WireNode, pgn_schedule)
 from hil.wire.process import PhaseTimer, StopRequested, spin_polls_for
 
-from autopilot.alarms import ACTIVE_UNACKNOWLEDGED, ALARM, CAUTION, WARNING
+from autopilot.alarms import (ACTIVE, ACTIVE_ACKNOWLEDGED, ACTIVE_UNACKNOWLEDGED, ALARM, BACKUP_NAVIGATOR, CAUTION,
+                              NORMAL, RECTIFIED_UNACKNOWLEDGED, SEVERITIES, WARNING, alert_number, alert_of_number)
 from autopilot.core import Autopilot, AutopilotConfig, Setpoints
 from autopilot.modes import HEADING_LOST_CAUSE, PLOTTER_LOST_CAUSE, POSITION_LOST_CAUSE
 from autopilot.plotter import PlotterInput, reply_sentences
@@ -106,10 +116,20 @@ from autopilot.vehicle import Streams, custom_mode_of, handle_command, set_mode_
 from autopilot.navigation import Measurements
 
 _ANNOUNCE_S = 0.25  # HEARTBEAT period (wall seconds) until the first heading comes in
+SUPERVISE_EVERY_S = 1.0  # realtime: the core stepped this often (simulated s) while no heading comes
 # STATUSTEXT severity of an alert raised (by its IEC 62923 priority) and of one cleared
 MAV_SEVERITY_OF = {ALARM: mav.mavlink2.MAV_SEVERITY_CRITICAL, WARNING: mav.mavlink2.MAV_SEVERITY_WARNING,
                    CAUTION: mav.mavlink2.MAV_SEVERITY_NOTICE}
 MAV_SEVERITY_CLEARED = mav.mavlink2.MAV_SEVERITY_NOTICE
+# NMEA 2000 126983: the alert type of a severity, the (alert state, threshold status) of an IEC 62923
+# state, the alert system number, and the alerts of the gear and sensors (category technical)
+N2K_TYPE_OF = {ALARM: na.TYPE_ALARM, WARNING: na.TYPE_WARNING, CAUTION: na.TYPE_CAUTION}
+N2K_STATE_OF = {ACTIVE_UNACKNOWLEDGED: (na.STATE_ACTIVE, 1), ACTIVE_ACKNOWLEDGED: (na.STATE_ACKNOWLEDGED, 4),
+                RECTIFIED_UNACKNOWLEDGED: (na.STATE_AWAITING_ACK, 5), NORMAL: (na.STATE_NORMAL, 0),
+                ACTIVE: (na.STATE_ACTIVE, 1)}
+N2K_ALERT_SYSTEM = 1  # the track control system
+TECHNICAL_ALERTS = frozenset(("heading_lost", "position_lost", "heading_monitor", "steering_failure",
+                              "propulsion_failure", "plant_link_lost", "gnss_rejected"))
 
 
 @dataclass
@@ -183,6 +203,8 @@ class AutopilotService:
         self.heading = self.yaw_rate = self.sog = self.cog = self.rudder = self.rpm = None
         self.heading2 = self.heading2_t = None  # the second heading source (the heading monitor's)
         self._new_heading2 = False
+        self.rudder_t = self.rpm_t = None  # when the rudder angle and the shaft speed last came in (tick time)
+        self._new_rudder = self._new_rpm = False
         self.can_rpm_seen = False
         # lockstep bookkeeping
         self.markers: deque = deque()       # time_usec of received tick markers not yet processed
@@ -196,6 +218,7 @@ class AutopilotService:
         self.ready_s: list[float] = []  # realtime: heading in -> orders ready to leave, wall seconds per tick
         self._last_tick_wall: float | None = None
         self._supervised_after: float | None = None  # realtime: the tick (wall start) a heading gap was stepped after
+        self._supervise_at_s = 0.0  # realtime: the silence (simulated s) the core is stepped at next
         self._output_at: float | None = None  # realtime: the wall instant this tick's orders leave
         self.costs = PhaseTimer(options.profile_costs)
         self.gc = IdleCollector()  # realtime only: garbage collected after the answer, not during a tick
@@ -221,6 +244,9 @@ class AutopilotService:
         self.mode_log: list = []  # every mode change, for autopilot_stats.json ("modes")
         self._signing_said = 0            # signing refusals already said by STATUSTEXT
         self._signing_alert_at = 0.0      # monotonic time before which no further one is said
+        self._alert_sequence = 0  # the fast-packet sequence of 126983/126985
+        self._occurrence: dict = {}  # alert id -> its NMEA 2000 occurrence number (one more per raise)
+        self._responses = n2k.FastPacketAssembler()  # 126984 Alert Response, reassembled here
 
     # ------------------------------------------------------------------ setup
     def load_params(self) -> None:
@@ -241,6 +267,7 @@ class AutopilotService:
     def open(self) -> None:
         # an NMEA 2000 device: address claim, answers to ISO Requests (60928, 126996), 126993 Heartbeat
         claimer = AUTOPILOT_DEVICE.claimer(self.opt.address)
+        self.name = claimer.name  # the NAME our alerts carry (126983) and acknowledgements name (126984)
         # the heading's socket is read first (--source)
         key = self.opt.signing_key
         signing = None if key is None else {"signing_key": key, "allow_unsigned": UNSIGNED_ALLOWED,
@@ -623,8 +650,9 @@ class AutopilotService:
         """Realtime: no heading for ``silent_s`` of simulated time, at least the heading timeout (the
         gyro, its bus or the plant is gone), so no tick either: step the core at this instant with the
         last measurements (the heading stamped when it came in) and send what it decided, midships with
-        the RPM held, once. The ticks, and the steering, resume with the next heading."""
-        self._supervised_after = self._last_tick_wall  # once per silence
+        the RPM held, once; then every `SUPERVISE_EVERY_S` of silence again, so the alerts go on
+        (plant_link_lost, the repeats, the back-up navigator alarm). The ticks, and the steering,
+        resume with the next heading."""
         t = self.last_tick_t + silent_s
         sp = self.autopilot.step(self._measurements(t, heading_t=self.last_tick_t))
         self.report_alerts(sp.alerts)
@@ -645,8 +673,50 @@ class AutopilotService:
             if not event.repeat:
                 self.alert_log.append(event.as_record())
             word = "again: " if event.repeat else ""
-            self.alert(f"{event.id} {event.state}: {word}{event.detail}", event.text,
+            self.alert(f"{event.id} (#{alert_number(event.id)}) {event.state}: {word}{event.detail}", event.text,
                        MAV_SEVERITY_OF[event.severity] if event.active else MAV_SEVERITY_CLEARED)
+            self.send_n2k_alert(event)
+
+    def _n2k_alert(self, event) -> "na.N2kAlert":
+        """126983/126985's view of an alert event (docs/faults.md, "On NMEA 2000")."""
+        if event.state == ACTIVE_UNACKNOWLEDGED and not event.repeat:
+            self._occurrence[event.id] = (self._occurrence.get(event.id, 0) + 1) % 256
+        state, threshold = N2K_STATE_OF[event.state]
+        return na.N2kAlert(N2K_TYPE_OF[event.severity],
+                           na.CATEGORY_TECHNICAL if event.id in TECHNICAL_ALERTS else na.CATEGORY_NAVIGATIONAL,
+                           N2K_ALERT_SYSTEM, 0, alert_number(event.id), self.name.to_int(),
+                           self._occurrence.get(event.id, 0), alert_state=state,
+                           acknowledged=event.state in (ACTIVE_ACKNOWLEDGED, NORMAL),
+                           escalated=event.id == BACKUP_NAVIGATOR.id, threshold_status=threshold,
+                           priority=SEVERITIES.index(event.severity), text=event.text)
+
+    def send_n2k_alert(self, event) -> None:
+        """126983 Alert and 126985 Alert Text for one event, on the bus; best effort (an alert must
+        not stop the steering)."""
+        try:
+            frames = na.alert_frames(self._n2k_alert(event), self.node.address, self._alert_sequence)
+            self._alert_sequence = (self._alert_sequence + 1) % 8
+            self.node.burst(frames, [])
+            self.stats["n2k_alerts_sent"] += 1
+        except Exception as exc:
+            self.stats["n2k_alerts_not_sent"] += 1
+            print(f"autopilot: alert {event.id} not sent on NMEA 2000 ({exc})", file=sys.stderr)
+
+    def handle_alert_response(self, frame) -> None:
+        """126984 Alert Response: an acknowledgement of one of our alerts (our NAME, an alert id of
+        ours) acknowledges it in the core; anything else is counted and ignored."""
+        cid = n2k.parse_id(frame.arbitration_id)
+        payload = self._responses.feed(cid.source, cid.pgn, bytes(frame.data), now=frame.timestamp or None)
+        if payload is None:
+            return
+        response = na.parse_alert_response(payload)
+        alert_id = None if response is None else alert_of_number(response.alert_id)
+        if (response is None or alert_id is None or response.source_name != self.name.to_int()
+                or response.command != na.RESPONSE_ACKNOWLEDGE):
+            self.stats["n2k_alert_responses_ignored"] += 1
+            return
+        self.stats["n2k_alert_acknowledgements"] += 1
+        self.autopilot.acknowledge(alert_id, self.last_tick_t)
 
     def report_modes(self, events) -> None:
         """The mode machine's events (`autopilot.modes.ModeEvent`): every transition and refusal on
@@ -701,6 +771,9 @@ class AutopilotService:
     # ------------------------------------------------------------------ in
     def _handle_can(self, frame) -> None:
         self.stats["can_received"] += 1
+        if frame.is_extended_id and (frame.arbitration_id >> 8) & 0x3FFFF == na.PGN_ALERT_RESPONSE:
+            self.handle_alert_response(frame)
+            return
         decoded = self.node.decode(frame)
         if decoded is None:
             return
@@ -711,9 +784,9 @@ class AutopilotService:
             return
         nmea = self.opt.source == "nmea2000"
         if v.get("rudder_position") is not None:
-            self.rudder = v["rudder_position"]
+            self.rudder, self._new_rudder = v["rudder_position"], True
         if v.get("rpm") is not None:
-            self.rpm = v["rpm"]
+            self.rpm, self._new_rpm = v["rpm"], True
             self.can_rpm_seen = True
         if nmea:
             if "heading" in v or "yaw_rate" in v:
@@ -765,7 +838,7 @@ class AutopilotService:
             return
         if isinstance(value, mav.ShaftSpeed):
             if not self.can_rpm_seen:
-                self.rpm = value.rpm
+                self.rpm, self._new_rpm = value.rpm, True
             return
         use = self.opt.source == "mavlink"
         if isinstance(value, mav.GpsFix):
@@ -837,10 +910,15 @@ class AutopilotService:
             self.fix_t, self._new_fix = t, False
         if self._new_heading2:
             self.heading2_t, self._new_heading2 = t, False
+        if self._new_rudder:
+            self.rudder_t, self._new_rudder = t, False
+        if self._new_rpm:
+            self.rpm_t, self._new_rpm = t, False
         return Measurements(t=t, lat_deg=self.lat, lon_deg=self.lon, heading_rad=self.heading,
                             yaw_rate_radps=self.yaw_rate, sog_mps=self.sog, cog_rad=self.cog,
                             rudder_rad=self.rudder, rpm=self.rpm, fix_t=self.fix_t, heading_t=heading_t,
-                            heading_secondary_rad=self.heading2, heading_secondary_t=self.heading2_t)
+                            heading_secondary_rad=self.heading2, heading_secondary_t=self.heading2_t,
+                            rudder_t=self.rudder_t, rpm_t=self.rpm_t)
 
     # ------------------------------------------------------------------ rehearsal (realtime)
     def prepare_rehearsal(self) -> None:
@@ -909,12 +987,15 @@ class AutopilotService:
                 announcing = self.heading is None
                 wait_s = _ANNOUNCE_S if announcing else 1.0
                 timeout = self.config.heading_timeout_s
-                if timeout and self._last_tick_wall is not None and self._supervised_after != self._last_tick_wall:
+                if timeout and self._last_tick_wall is not None:
+                    if self._supervised_after != self._last_tick_wall:  # a new silence
+                        self._supervised_after, self._supervise_at_s = self._last_tick_wall, timeout
                     silent = (time.perf_counter() - self._last_tick_wall) * self.clock.speed
-                    if silent >= timeout:
+                    if silent >= self._supervise_at_s:
                         self.supervise(silent)
+                        self._supervise_at_s = silent + SUPERVISE_EVERY_S
                         continue
-                    wait_s = min(wait_s, (timeout - silent) / self.clock.speed)
+                    wait_s = min(wait_s, (self._supervise_at_s - silent) / self.clock.speed)
                 if self.drain(wait_s):
                     quiet_s = 0.0
                 else:

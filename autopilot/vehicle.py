@@ -16,6 +16,11 @@ MAVProxy's `mode AUTO` sends SET_MODE (or MAV_CMD_DO_SET_MODE) with custom_mode 
 The armed flag (MAV_MODE_FLAG_SAFETY_ARMED) shows engaged: arm = engage (standby -> HEADING on the
 present heading), disarm = standby. Any other custom mode is refused (MAV_RESULT_DENIED) with a
 STATUSTEXT.
+
+Alerts: MAV_CMD_USER_1 (31010) with param1 the alert's number acknowledges it (0: every alert
+waiting for one), answered ACCEPTED, or DENIED when nothing waited (MAVLink's common set has no
+acknowledge command; MAVProxy: `long USER_1 <number>`). The numbers are in each STATUSTEXT's stderr
+line and docs/faults.md.
 """
 
 from __future__ import annotations
@@ -82,6 +87,27 @@ def set_mode_from(ap, base_mode, custom_mode, t: float):
     return CommandOutcome(result_of(ap.set_mode(mode, t)))
 
 
+# MAVLink's common set and ArduPilot have no command to acknowledge an alert: the vehicle takes the
+# first user-defined command, param1 the alert's number (`autopilot.alarms.alert_number`, as
+# NMEA 2000 126983 carries it; 0 = every alert waiting for an acknowledgement)
+ACKNOWLEDGE_ALERT = mavlink2.MAV_CMD_USER_1
+
+
+def acknowledge_from(ap, number, t: float) -> CommandOutcome:
+    """MAV_CMD_USER_1 (ACKNOWLEDGE_ALERT): acknowledge alert `number` (0: all); DENIED when nothing
+    waited for it or the number is none of ours."""
+    from autopilot.alarms import alert_of_number
+
+    if not _finite(number) or number != int(number) or not 0 <= number <= 0xFFFF:
+        return CommandOutcome(DENIED, text="Acknowledge refused: bad alert number")
+    alert_id = None if number == 0 else alert_of_number(int(number))
+    if number != 0 and alert_id is None:
+        return CommandOutcome(DENIED, text=f"Acknowledge refused: no alert {int(number)}"[:50])
+    if not ap.acknowledge(alert_id, t):
+        return CommandOutcome(DENIED, text="Nothing to acknowledge")
+    return CommandOutcome(ACCEPTED)
+
+
 def handle_command(ap, msg, t: float) -> CommandOutcome:
     """A COMMAND_LONG or COMMAND_INT on `ap` (an `autopilot.core.Autopilot`) at time `t`:
 
@@ -89,7 +115,8 @@ def handle_command(ap, msg, t: float) -> CommandOutcome:
     COMPONENT_ARM_DISARM (param1 1 engage, 0 standby), DO_CHANGE_SPEED (param2 m/s), CONDITION_YAW
     (HEADING's set heading: param1 deg, param4 0 absolute / 1 relative with param3 -1 port, +1
     starboard), REQUEST_MESSAGE (param1 id), SET_MESSAGE_INTERVAL (param1 id, param2 us: -1 off, 0
-    default). Anything else: MAV_RESULT_UNSUPPORTED. NaN or out-of-range parameters: DENIED."""
+    default), USER_1 (acknowledge alert param1, 0 all: `acknowledge_from`). Anything else:
+    MAV_RESULT_UNSUPPORTED. NaN or out-of-range parameters: DENIED."""
     cmd = int(msg.command)
     p = [getattr(msg, f"param{i}", 0.0) for i in range(1, 5)]
     if cmd == mavlink2.MAV_CMD_DO_SET_MODE:
@@ -114,6 +141,8 @@ def handle_command(ap, msg, t: float) -> CommandOutcome:
         else:
             target = math.radians(angle)
         return CommandOutcome(result_of(ap.set_heading(target, t)))
+    if cmd == ACKNOWLEDGE_ALERT:
+        return acknowledge_from(ap, p[0], t)
     if cmd == mavlink2.MAV_CMD_REQUEST_MESSAGE:
         if not _finite(p[0]) or p[0] not in STREAM_DEFAULTS and p[0] not in ONCE_MESSAGES:
             return CommandOutcome(DENIED, text="Message not available"[:50])

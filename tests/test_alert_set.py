@@ -139,7 +139,7 @@ def test_alerts_outside_their_modes_stay_quiet():
 
 # ------------------------------------------------------------------ steering
 
-def gear(jam_at=None, rate_degps=2.32, order_rate_degps=1.0, until=60.0):
+def gear(jam_at=None, rate_degps=2.32, order_rate_degps=1.0, until=60.0, free_at=None):
     """The order ramps from 0 at `order_rate_degps` to 20 deg; the rudder follows at the gear rate,
     jammed from `jam_at`: the (t, events) and the monitor's limited order each tick."""
     sup = Supervisor(limits=AlertLimits(steering_limit_deg=5.0, steering_delay_s=5.0, **QUIET),
@@ -150,7 +150,7 @@ def gear(jam_at=None, rate_degps=2.32, order_rate_degps=1.0, until=60.0):
         order = sup.limit_rudder(min(20.0, order_rate_degps * t) * DEG)
         orders.append(order)
         out += sup.monitor(facts(t, rudder_order_rad=order, rudder_rad=rudder))
-        if jam_at is None or t < jam_at:
+        if jam_at is None or t < jam_at or (free_at is not None and t >= free_at):
             rudder += max(-rate_degps * DEG * 0.1, min(rate_degps * DEG * 0.1, order - rudder))
     return out, orders
 
@@ -164,10 +164,10 @@ def test_a_jammed_rudder_raises_steering_failure_within_30_s_and_the_order_is_he
     ev, orders = gear(jam_at=3.0)            # jammed at 3 deg; the order passes 8 deg (5 apart) at 8 s
     [(t, state)] = changes(ev, "steering_failure")
     assert state == ACTIVE_UNACKNOWLEDGED and 8.0 < t <= 8.0 + 30.0
-    assert t == pytest.approx(8.0 + 5.0 / 2.32 * 0 + 5.0, abs=2.5)
+    assert t == pytest.approx(8.0 + 5.0, abs=2.5)   # apart from the model too after ~2 s, then the 5 s delay
     held = [o for k, o in enumerate(orders) if k * 0.1 > t + 0.05]
-    assert max(abs(o) for o in held) == pytest.approx(orders[int(round(t / 0.1))], abs=0.2 * DEG)
-    assert max(abs(o) for o in held) < 20.0 * DEG                       # not driven to the full order
+    assert max(abs(o) for o in held) == pytest.approx(8.0 * DEG, abs=0.2 * DEG)  # the jam (~3 deg) + the 5 deg limit
+    assert min(orders[:int(t / 0.1)]) < 8 * DEG < 20 * DEG               # not driven on to the full order
 
 
 def test_a_halved_gear_rate_on_a_large_order_is_a_failure_and_lost_feedback_too():
@@ -189,3 +189,45 @@ def test_limits_of_zero_mean_never_and_bad_limits_are_refused():
     for bad in (-1.0, math.nan, "5", True):
         with pytest.raises(ValueError, match="off_track_m"):
             AlertLimits(off_track_m=bad)
+
+
+def test_a_rudder_freed_again_rectifies_steering_failure_and_frees_the_order():
+    ev, orders = gear(jam_at=3.0, free_at=30.0)
+    [(raised, _), (rectified, state)] = changes(ev, "steering_failure")
+    assert state == RECTIFIED_UNACKNOWLEDGED and 30.0 < rectified < 32.0   # the gear moved 2.5 deg: answers
+    assert max(orders[int(rectified / 0.1) + 5:]) == pytest.approx(20.0 * DEG)
+
+
+# ------------------------------------------------------------------ in process, with a plant fault
+
+def test_in_process_a_jammed_rudder_raises_steering_failure_within_30_s_and_metrics_list_it(tmp_path):
+    """The seed route with the rudder stuck from 250 s (before the first turn) to 330 s: the alarm
+    within 30 s of the order first differing from the rudder by more than 5 deg, the order held
+    within 5 deg of the jam meanwhile, rectified when the rudder is free; metrics.json's alerts."""
+    import json
+    import pathlib
+
+    from hil.bench.closed_loop import run_in_process_to_dir
+    from hil.wire.scenario import load_scenario
+
+    text = (pathlib.Path(__file__).resolve().parents[1] / "scenarios" / "seed_route.toml").read_text()
+    path = tmp_path / "stuck.toml"
+    path.write_text(text.replace("duration_s = 1800.0", "duration_s = 340.0")
+                    + '\n[[faults]]\nkind = "rudder_stuck"\nstart_s = 250.0\nend_s = 330.0\n')
+    run_in_process_to_dir(load_scenario(path), tmp_path / "run")
+    alerts = json.loads((tmp_path / "run" / "metrics.json").read_text())["alerts"]
+    steering = [(a["t_s"], a["state"]) for a in alerts if a["id"] == "steering_failure"]
+    assert [s for _t, s in steering] == [ACTIVE_UNACKNOWLEDGED, RECTIFIED_UNACKNOWLEDGED]
+    import csv
+
+    rows = list(csv.DictReader((tmp_path / "run" / "states.csv").open()))
+    apart = next(float(r["t_s"]) for r in rows
+                 if float(r["t_s"]) >= 250.0 and abs(float(r["rudder_order_deg"]) - float(r["rudder_deg"])) > 5.0)
+    raised, rectified = steering[0][0], steering[1][0]
+    assert 0.0 < raised - apart <= 30.0
+    assert 330.0 < rectified < 335.0
+    held = [abs(float(r["rudder_order_deg"])) for r in rows if raised + 0.15 <= float(r["t_s"]) < rectified]
+    jam = abs(float(next(r["rudder_deg"] for r in rows if float(r["t_s"]) >= 250.0)))
+    assert held and max(held) <= jam + 5.0 + 0.01                          # not fought into hard over
+    assert {a["id"] for a in alerts} >= {"wheel_over", "steering_failure", "backup_navigator"}
+    assert all(set(a) == {"t_s", "id", "severity", "state", "text"} for a in alerts)
