@@ -100,9 +100,10 @@ def test_the_rebuild_needs_only_the_logs_and_the_scenario(run_dir, tmp_path, cap
     assert hil_main(["report", str(logs_only), "--scenario", str(tmp_path / "moved.toml")]) == 0
     rebuilt = json.loads((logs_only / "metrics_from_logs.json").read_text())
     own = json.loads((out / "metrics.json").read_text())
-    # the plant's own counters are in plant_stats.json only; every track metric is rebuilt
-    assert "lockstep_timeouts" not in rebuilt
-    assert {k: v for k, v in own.items() if k != "lockstep_timeouts"} == rebuilt
+    # the plant's own counters are in plant_stats.json only, the alert states in autopilot_stats.json;
+    # every track metric is rebuilt
+    assert "lockstep_timeouts" not in rebuilt and "alerts" not in rebuilt
+    assert {k: v for k, v in own.items() if k not in ("lockstep_timeouts", "alerts")} == rebuilt
 
 
 def test_a_finished_run_ends_the_autopilot_with_run_finished_not_stopping(run_dir):

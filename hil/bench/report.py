@@ -540,7 +540,7 @@ def rebuilt_metrics(out_dir, rows, scenario, info: RunInfo) -> dict:
     of `rows` (`hil.bench.closed_loop.run_metrics`: scenario, controller, ship, speed setpoint), then
     the run's own figures (`run_figures`: mode, lockstep time-outs, realtime timing) from
     `plant_stats.json` and the manifest, where the directory has them, and the ``alerts`` from
-    `autopilot_stats.json`."""
+    `autopilot_stats.json` when it is there (the logs do not hold the alert states)."""
     from hil.bench.closed_loop import autopilot_config_from_scenario, load_scenario_ship, run_metrics
     from hil.bench.runner import autopilot_alerts, run_figures
 
@@ -551,7 +551,8 @@ def rebuilt_metrics(out_dir, rows, scenario, info: RunInfo) -> dict:
     stats_path = pathlib.Path(out_dir) / "plant_stats.json"
     stats = json.loads(stats_path.read_text()) if stats_path.exists() else None
     metrics.update(run_figures(info.mode or None, info.extra.get("speed"), stats, info.extra.get("host_steal_ms")))
-    metrics["alerts"] = autopilot_alerts(out_dir)  # the autopilot's alert states, as the run kept them
+    if (pathlib.Path(out_dir) / "autopilot_stats.json").exists():  # the autopilot's alert states, as kept
+        metrics["alerts"] = autopilot_alerts(out_dir)
     return metrics
 
 
