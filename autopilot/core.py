@@ -24,8 +24,11 @@ position lost the navigation dead-reckons (it always carries the last fix forwar
 is `position_fallback_s` old TRACK and NAV fall back to HEADING on the present heading. A chart
 plotter's leg (`set_leg`, from `autopilot.plotter`) is stamped with the time it was last given: older
 than `plotter_timeout_s` the supervisor alerts ``plotter_lost`` and NAV is refused, older than
-`plotter_fallback_s` NAV falls back to HEADING. None returns by itself. The alert events of the tick
-are in `Setpoints.alerts`.
+`plotter_fallback_s` NAV falls back to HEADING. None returns by itself. After the control step the
+supervisor's `monitor` watches the track-control alerts (off track, steering failure, ...;
+`autopilot.alarms`), and while `steering_failure` is active the rudder order is held within the jam
+(`Supervisor.limit_rudder`). The alert events of the tick (state changes, repeats, and the
+acknowledgements since the last tick: `acknowledge`) are in `Setpoints.alerts`.
 """
 
 from __future__ import annotations

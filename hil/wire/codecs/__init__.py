@@ -6,6 +6,7 @@
   (a whole device on a bus, address claim and I/O, is `hil.wire.node.WireNode`).
 - `hil.wire.codecs.nmea2000` -- 29-bit NMEA 2000 / J1939 identifiers, fast packet, ISO NAME, address claim and
   ISO request handling.
+- `hil.wire.codecs.n2k_alerts` -- NMEA 2000 alerts (126983, 126985, 126984) through the DBC, as fast packets.
 
 The wire map is in docs/protocol.md.
 """
