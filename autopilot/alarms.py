@@ -11,7 +11,7 @@ Alerts (`ALERTS`; limits in `AlertLimits`, autopilot parameters `ALRT_*`, docs/f
 | id | severity | raised when |
 |---|---|---|
 | heading_lost | alarm | the last heading older than `heading_timeout_s` (fall-back: midships, standby) |
-| position_lost | alarm | the last fix older than `position_timeout_s` (dead reckoning, then HEADING) |
+| position_lost | warning | the last fix older than `position_timeout_s` (dead reckoning, then HEADING) |
 | heading_monitor | warning | two heading sources apart beyond `heading_monitor_deg` for the delay |
 | off_track | alarm | TRACK/NAV: abs(XTE) over `off_track_m` |
 | off_heading | alarm | engaged: heading away from the heading ordered beyond the limit for the delay |
@@ -130,7 +130,7 @@ class AlertSpec:
 
 
 HEADING_LOST = AlertSpec("heading_lost", ALARM, "Heading lost: rudder midships", "Heading back: engage to steer")
-POSITION_LOST = AlertSpec("position_lost", ALARM, "Position lost: dead reckoning", "Position back")
+POSITION_LOST = AlertSpec("position_lost", WARNING, "Position lost: dead reckoning", "Position back")
 HEADING_MONITOR = AlertSpec("heading_monitor", WARNING, "Heading monitor: sources disagree", "Heading sources agree")
 OFF_TRACK = AlertSpec("off_track", ALARM, "Off track: XTE over the limit", "Back on track")
 OFF_HEADING = AlertSpec("off_heading", ALARM, "Off heading: heading away from order", "Heading on order again")

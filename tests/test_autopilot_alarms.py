@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from autopilot.alarms import ACTIVE_UNACKNOWLEDGED as ACTIVE, ALARM, RECTIFIED_UNACKNOWLEDGED as NORMAL, Supervisor
+from autopilot.alarms import ACTIVE_UNACKNOWLEDGED as ACTIVE, ALARM, RECTIFIED_UNACKNOWLEDGED as NORMAL, WARNING, Supervisor
 from autopilot.config import autopilot_config_to_toml, load_autopilot_config
 from autopilot.core import Autopilot, AutopilotConfig
 from autopilot.navigation import Measurements, NavigationEstimator
@@ -48,7 +48,7 @@ def test_position_lost_at_the_timeout_in_floats_and_back():
     lost = sup.update(14.9, fix_t=9.9)           # 14.9 - 9.9 < 5.0 in floats: still counts as 5.0 s
     assert lost.position_lost and not lost.heading_lost
     [event] = lost.events
-    assert (event.id, event.severity, event.state, event.text) == ("position_lost", ALARM, ACTIVE,
+    assert (event.id, event.severity, event.state, event.text) == ("position_lost", WARNING, ACTIVE,
                                                                    "Position lost: dead reckoning")
     assert event.detail.startswith("no position fix for 5.0 s: dead reckoning")
     assert sup.update(17.0, fix_t=9.9).events == ()

@@ -36,7 +36,7 @@ def test_position_lost_goes_out_on_nmea2000_and_a_126984_acknowledges_it(tmp_pat
             probe.wait_for(126985, source=AUTOPILOT, timeout_s=60)
             probe.collect(None, 0.3)  # the rest of its fast packet
             [alert] = [a for a in map(na.parse_alert, alerts_on(probe, 126983)) if a.alert_id == number]
-            assert (alert.alert_type, alert.alert_state, alert.acknowledged) == (na.TYPE_ALARM, na.STATE_ACTIVE, False)
+            assert (alert.alert_type, alert.alert_state, alert.acknowledged) == (na.TYPE_WARNING, na.STATE_ACTIVE, False)
             texts = [na.parse_alert_text(p) for p in alerts_on(probe, 126985)]
             assert (number, alert.occurrence, "Position lost: dead reckoning") in texts
             response = na.N2kAlertResponse(alert.alert_type, alert.alert_category, alert.alert_system,
@@ -56,6 +56,6 @@ def test_position_lost_goes_out_on_nmea2000_and_a_126984_acknowledges_it(tmp_pat
     stats = json.loads((tmp_path / "autopilot_stats.json").read_text())
     assert stats["n2k_alert_acknowledgements"] == 1 and stats.get("n2k_alert_responses_ignored", 0) == 0
     mine = [(a["state"], a["severity"]) for a in stats["alerts"] if a["id"] == "position_lost"]
-    assert mine == [("active_unacknowledged", "alarm"), ("active_acknowledged", "alarm"), ("normal", "alarm")]
+    assert mine == [("active_unacknowledged", "warning"), ("active_acknowledged", "warning"), ("normal", "warning")]
     raised = next(a["t_s"] for a in stats["alerts"] if a["id"] == "position_lost")
     assert 15.0 - 0.5 <= raised <= 15.0 + 1.0          # the outage from 10 s, the 5 s timeout
