@@ -50,7 +50,7 @@ alerts when the last new fix is older than ``--position-timeout-ms`` (default 50
 dead-reckons meanwhile.
 
 Alerts (`autopilot.alarms`, docs/faults.md): each state change of the core's alert set is a line on
-stderr (the id, its number, the IEC 62923 state, what happened), a STATUSTEXT (severity CRITICAL for
+stderr (what happened, then the id, its number and the IEC 62923 state), a STATUSTEXT (severity CRITICAL for
 an alarm, WARNING for a warning, NOTICE for a caution or when rectified) on the MAVLink link and to
 the ground station, and NMEA 2000 126983 Alert + 126985 Alert Text on the bus
 (`hil.wire.codecs.n2k_alerts`); an unacknowledged alarm's repeats go out the same way. Every state
@@ -673,7 +673,7 @@ class AutopilotService:
             if not event.repeat:
                 self.alert_log.append(event.as_record())
             word = "again: " if event.repeat else ""
-            self.alert(f"{event.id} (#{alert_number(event.id)}) {event.state}: {word}{event.detail}", event.text,
+            self.alert(f"{word}{event.detail} [{event.id} #{alert_number(event.id)} {event.state}]", event.text,
                        MAV_SEVERITY_OF[event.severity] if event.active else MAV_SEVERITY_CLEARED)
             self.send_n2k_alert(event)
 
