@@ -186,13 +186,13 @@ def test_a_silent_plotter_alerts_then_falls_back_to_heading_and_never_returns_to
         events += sp.mode_events
         alerts += [(sp.t, a.id, a.state) for a in sp.alerts]
         t = round(t + 0.1, 6)
-    assert alerts == [(pytest.approx(7.9), "plotter_lost", "active")]    # last leg at 2.9, + 5 s
+    assert alerts == [(pytest.approx(7.9), "plotter_lost", "active_unacknowledged")]    # last leg at 2.9, + 5 s
     (fb,) = [e for e in events if e.changed and e.cause != "operator"]
     assert (fb.previous, fb.mode, fb.cause) == (NAV, HEADING, "plotter_lost") and fb.t == pytest.approx(12.9)
     assert not ap.set_mode(NAV).accepted                      # the leg is stale: NAV refused
     ap.set_leg((0.0, 0.0), (0.0, 2000.0), 14.0)               # the plotter is back ...
     sp = ap.step(meas(14.1, 0.0, 7.0 * 14.1, 90.0))
-    assert sp.mode == HEADING and [a.state for a in sp.alerts] == ["normal"]   # ... no silent return
+    assert sp.mode == HEADING and [a.state for a in sp.alerts] == ["rectified_unacknowledged"]   # ... no silent return
     assert ap.set_mode(NAV).accepted and ap.mode == NAV      # the operator re-engages
 
 
