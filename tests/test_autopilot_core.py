@@ -173,7 +173,7 @@ def test_a_jump_that_stays_is_accepted_after_the_reanchor_time():
         lost += [(e.t, e.state) for e in sp.alerts if e.id == "position_lost"]
     assert ap.plausibility.stats["position_reanchored"] == 1
     assert ap.plausibility.stats["implausible_position"] == 11  # the fixes at 5..15 s, the last taken
-    assert [s for _t, s in lost] == ["active", "normal"]
+    assert [s for _t, s in lost] == ["active_unacknowledged", "rectified_unacknowledged"]
     assert lost[0][0] == pytest.approx(4.0 + ap.config.position_timeout_s, abs=0.15)
     assert lost[1][0] == pytest.approx(15.0, abs=0.15)
     assert ap.nav.north_m == pytest.approx(100.0 + 7.0 * 29.9 + 2000.0, abs=1.0)
