@@ -666,7 +666,7 @@ class AutopilotService:
         the raised ones counted by id in the stats, every state change kept for the stats file's
         ``alerts`` (metrics.json's, `autopilot.alarms.AlertEvent.as_record`)."""
         for event in events:
-            if event.state == ACTIVE_UNACKNOWLEDGED and not event.repeat:
+            if event.state in (ACTIVE_UNACKNOWLEDGED, ACTIVE) and not event.repeat:
                 self.stats[event.id] += 1
             # the autopilot's own record (autopilot_stats.json), on its own clock: what it raised while
             # nobody heard its STATUSTEXT (the plant gone) is kept too; repeats are no state change
