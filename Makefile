@@ -20,7 +20,8 @@ demo: install
 
 ## test: the whole test suite (unit, protocol, closed loop, multi-process)
 test: install
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadfile -m "not serial"
+	$(PY) -m pytest -q -m serial
 
 ## bench: the performance suite (prints tables; never part of the tests)
 bench: install

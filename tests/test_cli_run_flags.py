@@ -1,5 +1,9 @@
 """`hil run` flags that are the bench's own (not the runner's): --bus, --speed, --in-process combinations."""
 
+
+import pytest
+
+pytestmark = pytest.mark.serial  # realtime timing / wall-clock work counts: run alone (make test)
 import re
 import subprocess
 import sys

@@ -1,6 +1,10 @@
 """hil.wire.clock: lockstep never touches the wall clock, paced clocks follow it at their speed, and the
 timing statistics are right on hand-computed samples."""
 
+
+import pytest
+
+pytestmark = pytest.mark.serial  # realtime timing / wall-clock work counts: run alone (make test)
 import math
 import os
 import socket

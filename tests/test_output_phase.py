@@ -7,6 +7,10 @@ quarter of the wall control period. Only lower bounds of wall time are asserted:
 make a tick late, never early.
 """
 
+
+import pytest
+
+pytestmark = pytest.mark.serial  # realtime timing / wall-clock work counts: run alone (make test)
 import math
 import subprocess
 import sys

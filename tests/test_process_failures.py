@@ -3,6 +3,10 @@ be opened, a scenario error in the bench's own tables, a child that dies (named,
 stderr, the other one stopped). And the autopilot process on its own: SIGTERM gives a final midships
 order on the bus and exit status 0."""
 
+
+import pytest
+
+pytestmark = pytest.mark.serial  # realtime timing / wall-clock work counts: run alone (make test)
 import json
 import os
 import re

@@ -4,6 +4,10 @@ random payloads, and frames too short for any field under the plant's and the au
 addresses). Both
 programs keep running, their counters report the rejects, and the track holds."""
 
+
+import pytest
+
+pytestmark = pytest.mark.serial  # realtime timing / wall-clock work counts: run alone (make test)
 import json
 import random
 import threading

@@ -205,6 +205,7 @@ def test_every_tsc1_goes_to_the_engine_controller_and_the_rates_hold_on_the_bus(
     assert abs(len(by_pgn[(129026, GNSS_ADDRESS)]) - len(by_pgn[(129025, GNSS_ADDRESS)])) <= 1
 
 
+@pytest.mark.serial  # realtime timing: run alone (make test)
 def test_realtime_smoke_orders_flow_and_states_advance(tmp_path):
     # start 20 deg off the track so the autopilot must steer: a rudder order has to come back
     # and hold the CPUs' wake-up latency at 0 us while it runs ([wire] rt_cpu_latency_us)

@@ -6,6 +6,10 @@ or decode statistic moved, and a failure inside it switches it off instead of st
 The realtime smoke run in test_process_wire.py checks that both programs rehearse in a real run.
 """
 
+
+import pytest
+
+pytestmark = pytest.mark.serial  # realtime timing / wall-clock work counts: run alone (make test)
 import contextlib
 import math
 import pickle

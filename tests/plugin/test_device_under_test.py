@@ -2,6 +2,10 @@
 example autopilot (examples/third_party_autopilot.py, a separate program that does not import shiphil)
 steering the plant over CAN, and the bus fixture playing a device frame by frame."""
 
+
+import pytest
+
+pytestmark = pytest.mark.serial  # realtime timing / wall-clock work counts: run alone (make test)
 import math
 import subprocess
 import sys
