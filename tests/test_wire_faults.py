@@ -3,6 +3,10 @@ frames and packets (pure), seeded and deterministic, the lockstep tick markers l
 process; over the wire in lockstep: the counters in plant_stats.json, what the autopilot saw, can.log
 holding what went on the wire; and the issue's bound: the seed route with 10 % CAN loss."""
 
+
+import pytest
+
+pytestmark = pytest.mark.serial  # lockstep runs that count time-outs against the wall clock: run alone (make test)
 import json
 import pathlib
 
