@@ -1,14 +1,13 @@
 """`hil run` flags that are the bench's own (not the runner's): --bus, --speed, --in-process combinations."""
 
 
-import pytest
-
-pytestmark = pytest.mark.serial  # realtime timing / wall-clock work counts: run alone (make test)
 import re
 import subprocess
 import sys
 
 import pytest
+
+pytestmark = pytest.mark.serial  # realtime timing / wall-clock work counts: run alone (make test)
 
 SEED = "scenarios/seed_route.toml"
 

@@ -2,9 +2,6 @@
 timing statistics are right on hand-computed samples."""
 
 
-import pytest
-
-pytestmark = pytest.mark.serial  # realtime timing / wall-clock work counts: run alone (make test)
 import math
 import os
 import socket
@@ -16,6 +13,8 @@ import pytest
 from hil.wire.clock import LockstepClock, PacedClock, make_clock, wait_readable
 from hil.wire.realtime import kernel_receive_wall, realtime_to_wall
 from hil.wire.timing import percentile, timing_summary
+
+pytestmark = pytest.mark.serial  # realtime timing / wall-clock work counts: run alone (make test)
 
 
 def test_lockstep_clock_never_reads_or_waits_on_the_wall_clock(monkeypatch):

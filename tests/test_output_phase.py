@@ -8,9 +8,6 @@ make a tick late, never early.
 """
 
 
-import pytest
-
-pytestmark = pytest.mark.serial  # realtime timing / wall-clock work counts: run alone (make test)
 import math
 import subprocess
 import sys
@@ -25,6 +22,8 @@ from hil.wire.codecs.can import CanProfile
 from hil.wire.scenario import load_scenario
 
 from test_rehearsal import realtime_services, sensor_frames
+
+pytestmark = pytest.mark.serial  # realtime timing / wall-clock work counts: run alone (make test)
 
 SEED = "scenarios/seed_route.toml"
 PHASE_S = 0.020  # well above a tick's cost (under 1 ms here), under the cap of 25 ms at 10 Hz

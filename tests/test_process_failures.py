@@ -4,9 +4,6 @@ stderr, the other one stopped). And the autopilot process on its own: SIGTERM gi
 order on the bus and exit status 0."""
 
 
-import pytest
-
-pytestmark = pytest.mark.serial  # realtime timing / wall-clock work counts: run alone (make test)
 import json
 import os
 import re
@@ -29,6 +26,8 @@ from hil.wire.scenario import load_scenario
 from plant_emulator.sensors import sensor_config
 
 from test_process_wire import write_scenario
+
+pytestmark = pytest.mark.serial  # realtime timing / wall-clock work counts: run alone (make test)
 
 
 def test_port_in_use_fails_before_anything_starts(tmp_path):

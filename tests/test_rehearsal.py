@@ -7,9 +7,6 @@ The realtime smoke run in test_process_wire.py checks that both programs rehears
 """
 
 
-import pytest
-
-pytestmark = pytest.mark.serial  # realtime timing / wall-clock work counts: run alone (make test)
 import contextlib
 import math
 import pickle
@@ -29,6 +26,8 @@ from hil.wire.node import AUTOPILOT_COMPONENT, PLANT_SOURCE
 from hil.wire.process import LOCKSTEP_SPIN_POLLS, spin_polls_for
 from hil.wire.scenario import load_scenario
 from plant_emulator.emulator import EmulatorOptions, PlantEmulator
+
+pytestmark = pytest.mark.serial  # realtime timing / wall-clock work counts: run alone (make test)
 
 SEED = "scenarios/seed_route.toml"
 # each sensor's source as the autopilot's [sources] trusts it (autopilot_config_from_scenario): the plant's devices

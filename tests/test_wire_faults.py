@@ -4,9 +4,6 @@ process; over the wire in lockstep: the counters in plant_stats.json, what the a
 holding what went on the wire; and the issue's bound: the seed route with 10 % CAN loss."""
 
 
-import pytest
-
-pytestmark = pytest.mark.serial  # lockstep runs that count time-outs against the wall clock: run alone (make test)
 import json
 import pathlib
 
@@ -18,6 +15,8 @@ from hil.wire.errors import ConfigError
 from hil.wire.node import PLANT_DEVICES
 from plant_emulator.faults import parse_faults
 from plant_emulator.wire_faults import FLOOD_ID, WireFaults
+
+pytestmark = pytest.mark.serial  # lockstep runs that count time-outs against the wall clock: run alone (make test)
 
 PLANT_DEVICE_ADDRESSES = tuple(d.address for d in PLANT_DEVICES)  # the plant's devices (docs/protocol.md)
 

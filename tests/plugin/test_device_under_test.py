@@ -3,9 +3,6 @@ example autopilot (examples/third_party_autopilot.py, a separate program that do
 steering the plant over CAN, and the bus fixture playing a device frame by frame."""
 
 
-import pytest
-
-pytestmark = pytest.mark.serial  # realtime timing / wall-clock work counts: run alone (make test)
 import math
 import subprocess
 import sys
@@ -13,6 +10,8 @@ import sys
 import pytest
 
 from conftest import DBC, EXAMPLE
+
+pytestmark = pytest.mark.serial  # realtime timing / wall-clock work counts: run alone (make test)
 
 DEVICE = 0x30
 GEAR, GYRO, GNSS, ENGINE = 0x10, 0x12, 0x14, 0x00  # the plant's devices (docs/protocol.md, device map)
