@@ -753,6 +753,17 @@ class AutopilotService:
                 except Exception as exc:
                     print(f"autopilot: alert not sent on {link.url} ({exc})", file=sys.stderr)
 
+    def send_no_orders(self, t_usec: int) -> None:
+        """The answer to a tick without a position or heading yet (the first fixes lost): the CAN
+        orders "not available" and HIL_ACTUATOR_CONTROLS disarmed, as in standby. Nobody steers, the
+        gear keeps its last order, and the plant, which in lockstep waits for every tick's answer,
+        stays in step instead of waiting out its time-out."""
+        rudder: list = []
+        rpm: list = []
+        self._encode_orders(None, None, rudder, rpm)
+        hac = self._actuator_controls(t_usec * 1e-6, 0.0, 0.0, armed=False, lockstep=self.clock.lockstep)
+        self.node.burst(rudder + rpm, [self.mav.pack(hac)])
+
     def send_final_order(self, rudder: float = 0.0, rpm: float | None = None, t: float | None = None) -> None:
         """Midships, RPM held: what a field autopilot leaves the gear with when it is stopped (or the
         core orders when the heading is lost), on CAN and MAVLink (disarmed: nobody steers)."""
@@ -876,6 +887,7 @@ class AutopilotService:
         if self.lat is None or self.heading is None:
             self.stats["ticks_without_data"] += 1
             self.ticks += 1
+            self.send_no_orders(t_usec)
             self.poll_ground()
             return
         if self.opt.fault_crash_at_s is not None and t >= self.opt.fault_crash_at_s:

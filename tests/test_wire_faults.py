@@ -137,10 +137,6 @@ probability = 0.5
 """
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="known regression, cause not found: 2 lockstep time-outs in a run with CAN loss since the "
-                          "devices / alert-set / lockstep-speed landings (the route and every other check hold; "
-                          "the time-out check is the test's last)")
 def test_wire_faults_act_over_the_wire_in_lockstep(tmp_path):
     from hil.bench.runner import run_over_wire
     from hil.wire.logs import read_candump
@@ -180,13 +176,11 @@ def test_wire_faults_act_over_the_wire_in_lockstep(tmp_path):
     before = sum(20.0 <= t < 30.0 for t in fixes)
     during = sum(30.0 <= t < 40.0 for t in fixes)
     assert before > 0 and 0.3 * before < during < 0.7 * before
+    # this seed loses the first position fixes: those ticks have no data and are still answered
+    assert pilot["ticks_without_data"] >= 1
     assert plant.get("lockstep_timeouts", 0) == 0
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="known regression, cause not found: 2 lockstep time-outs in a run with CAN loss since the "
-                          "devices / alert-set / lockstep-speed landings (the route and every other check hold; "
-                          "the time-out check is the test's last)")
 def test_seed_route_is_completed_with_ten_percent_can_loss(tmp_path):
     """The issue's bound: 10 % CAN loss over the whole run, lockstep."""
     from hil.bench.runner import run_over_wire
