@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from hil.bench.metrics import compute_metrics, count_reversals, settled_start
+from hil.bench.metrics import CIRCLE_TOLERANCE_M, compute_metrics, count_reversals, settled_start
 from hil.wire.records import STATE_COLUMNS, read_states_csv, write_metrics_json, write_states_csv
 
 ROUTE = [(0.0, 0.0), (1000.0, 0.0), (1000.0, 1000.0)]  # north, then 90 deg to starboard (east)
@@ -70,6 +70,17 @@ def test_not_reached_when_the_circle_is_missed():
     m = compute_metrics(synthetic(), ROUTE, lpp=100.0, switch_radius_m=15.0)
     assert not m["reached"] and not m["entered_all_circles"]
     assert m["duration_s"] == pytest.approx(199.0)
+
+
+def test_the_circle_tests_allow_the_positions_wire_resolution_and_no_more():
+    """The autopilot decides arrival on the position as 129025 carries it (1e-7 deg, about 1 cm): a
+    ship it saw inside the circle may truly be millimetres outside, and that still counts (campaign
+    run 0 of seed_current_mc ended 3 mm outside the 1 Lpp circle). A decimetre outside does not."""
+    closest = compute_metrics(synthetic(), ROUTE, lpp=100.0, switch_radius_m=100.0)["closest_approach_m"][-1]
+    just_outside = compute_metrics(synthetic(), ROUTE, lpp=100.0, switch_radius_m=closest - 0.003)
+    assert just_outside["reached"] and just_outside["entered_all_circles"]
+    outside = compute_metrics(synthetic(), ROUTE, lpp=100.0, switch_radius_m=closest - CIRCLE_TOLERANCE_M - 0.05)
+    assert not outside["reached"]
 
 
 def test_states_csv_round_trip_and_strict_metrics_json(tmp_path):

@@ -141,12 +141,19 @@ def route_progress(states, route, switch_radius_m: float) -> list[int]:
     return out
 
 
+# The circle tests (`reached`, `entered_all_circles`) allow this much beyond the radius: the autopilot
+# decides arrival on the position it was sent, which NMEA 2000 129025 carries to 1e-7 deg (1.1 cm), so
+# a ship the autopilot saw inside the circle may be true millimetres outside it (campaign run 0 of
+# seed_current_mc: 3 mm), and the metric should not call that route unfinished.
+CIRCLE_TOLERANCE_M = 0.05
+
+
 def compute_metrics(states, route, lpp: float, switch_radius_m: float | None = None,
                     speed_setpoint_mps: float | None = None, rudder_rate_degps: float | None = None) -> dict:
     """Metrics of one run (units in the names; docs/metrics.md defines each):
 
     reached            the ship came within the switching circle (switch_radius_m, default 1 Lpp) of
-                       the last waypoint
+                       the last waypoint (to CIRCLE_TOLERANCE_M, the position's wire resolution)
     duration_s         time to that moment (reached) or the length of the record
     entered_all_circles  every waypoint 1..N came within its switching circle
     closest_approach_m one per route point (point 0 = start of the first leg)
@@ -201,7 +208,7 @@ def compute_metrics(states, route, lpp: float, switch_radius_m: float | None = N
 
     dist = np.hypot(north[:, None] - pts[None, :, 0], east[:, None] - pts[None, :, 1])
     closest = dist.min(axis=0)
-    inside_last = np.nonzero(dist[:, -1] <= radius)[0]
+    inside_last = np.nonzero(dist[:, -1] <= radius + CIRCLE_TOLERANCE_M)[0]
     reached = bool(inside_last.size)
     duration = float(t[inside_last[0]] - t[0]) if reached else float(t[-1] - t[0])
 
@@ -254,7 +261,7 @@ def compute_metrics(states, route, lpp: float, switch_radius_m: float | None = N
     return {
         "reached": reached,
         "duration_s": duration,
-        "entered_all_circles": bool(np.all(closest[1:] <= radius)),
+        "entered_all_circles": bool(np.all(closest[1:] <= radius + CIRCLE_TOLERANCE_M)),
         "switch_radius_m": radius,
         "closest_approach_m": [float(c) for c in closest],
         "max_abs_xte_m": float(np.max(np.abs(xte))),
