@@ -58,9 +58,11 @@ change is kept for the stats file (``alerts``: metrics.json's). Acknowledgements
 Response naming one of our alerts and our NAME, or MAV_CMD_USER_1 from a ground station
 (`autopilot.vehicle`); the new state goes out at the next tick.
 
-Start-up: until the first heading comes in, a HEARTBEAT every 0.25 s of wall time (then once per
-simulated second, as above), so a plant-emulator or ground station started after the autopilot finds
-it at once: the programs may be started in either order.
+Start-up: the address claim, then an ISO Request for the claims of the devices already on the bus;
+until the first heading comes in, a HEARTBEAT every 0.25 s of wall time (then once per simulated
+second, as above), and one at once whenever a new device claims its address on the bus (a plant
+starting), so a plant-emulator or ground station started after the autopilot finds it at once: the
+programs may be started in either order, or together (as `hil run` does).
 
 Chart plotter (``--nmea0183 URL``, and NMEA 2000 on the bus): the plotter's leg (`autopilot.plotter`)
 is read at the start of every tick, NMEA 0183 lines from the socket (`autopilot.plotter_link`) and
@@ -294,6 +296,7 @@ class AutopilotService:
             self._log = csv.writer(self._log_file)
             self._log.writerow(["t_s", "rudder_order_deg", "rpm_order", "xte_m", "wp_index", "psi_d_deg", "reached"])
         node.start()
+        node.request_claims()  # the plant's devices, if they came first (a [sources] NAME needs their claims)
         if not self.config.sources.configured:
             print("autopilot: no [sources] in the configuration: heading, position, rudder and engine are taken "
                   "from any address on the bus (name the devices for a ship: docs/field.md)", file=sys.stderr)
@@ -969,6 +972,7 @@ class AutopilotService:
         spin = self.opt.rt_spin_s if not self.clock.lockstep else 0.0
         period_wall = self.period / self.clock.speed if not self.clock.lockstep else 0.0
         collected_after = None  # the tick (wall start) after whose answer the garbage was last collected
+        peers_heard = 0  # the devices on the bus when the last HEARTBEAT went out before the first heading
         try:
             if not self.clock.lockstep:
                 self.gc.start()  # inside the try: a SIGTERM right after READY still sends the final order
@@ -1010,6 +1014,11 @@ class AutopilotService:
                     wait_s = min(wait_s, (self._supervise_at_s - silent) / self.clock.speed)
                 if self.drain(wait_s):
                     quiet_s = 0.0
+                    if announcing and len(self.node.peers) > peers_heard:
+                        # a device joined the bus (the plant starting): announce at once, so a plant
+                        # that waits for our HEARTBEAT need not wait for the next one
+                        peers_heard = len(self.node.peers)
+                        self.send_heartbeat()
                 else:
                     if announcing:
                         self.send_heartbeat()

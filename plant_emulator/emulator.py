@@ -283,6 +283,7 @@ class PlantEmulator:
                 append_states_csv(self._states_file, [], header=True)
         kernel_receive_wall(self.mav.conn.port)  # turns the kernel's receive stamps on
         node.start()
+        node.request_claims()  # an autopilot that started first claimed before we listened
 
     def close(self) -> None:
         self.node.close(*(log.close for log in (getattr(self, "can_log", None), getattr(self, "tlog", None),

@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.signal
 
 from hil.wire.angles import wrap_pi
 
@@ -85,6 +84,8 @@ def rudder_order_high_pass(t, order_deg, corner_hz: float = HF_CORNER_HZ, order:
     the split lies where the motion is, and the magnitude response is squared: -6 dB at the corner).
     Needs a uniform sampling (the recorded control ticks); a record too short for the filter's
     padding gives NaN."""
+    import scipy.signal  # here, not at the top: the runner imports this module before its programs start
+
     t = np.asarray(t, float)
     x = np.asarray(order_deg, float)
     if len(t) < 2:

@@ -6,12 +6,16 @@ separate OS processes, wire their MAVLink port and CAN bus, supervise them, coll
 1. validate the scenario's optional `[wire]` and `[sensors]` tables (`wire_config`, and
    `plant_emulator.sensors.sensor_config`) — a bad field fails before anything starts;
 2. pre-flight the wire: the MAVLink UDP port (a free loopback port, or the configured one, which must
-   be free) and the CAN bus spec (opened once with `hil.wire.bus.open_bus` and closed), so "port in use" and
-   "bus cannot be opened" are clear errors, not a child's traceback;
+   be free), the CAN bus spec (opened once with `hil.wire.bus.open_bus` and closed) and the CAN
+   profile, so "port in use", "bus cannot be opened" and a bad profile are clear errors, not a
+   child's traceback (the profile while the programs start: a bad one stops them);
 3. write the autopilot's own configuration file (`autopilot.toml`, the form field integration uses)
    and the run manifest `run.json`;
-4. start the autopilot (it opens its bus and MAVLink link, then prints READY), then the plant
-   emulator (it waits for the autopilot's HEARTBEAT, prints READY, runs, prints DONE);
+4. start both programs at once (each imports its modules and opens its bus and MAVLink link on
+   its own core: the plant prints LISTENING, the autopilot READY; the plant begins at the
+   autopilot's HEARTBEAT, which the autopilot sends as soon as it hears the plant's devices claim
+   their addresses, and prints RUNNING, then DONE at the end), and, while they start, check the
+   CAN profile (step 2) and write the manifest;
 5. supervise: every wait has a time-out; a child that exits early is named with the tail of its
    stderr and the other is stopped (SIGTERM, then SIGKILL); progress is shown on a terminal;
 6. stop the autopilot with SIGTERM (it sends its final midships order, says "run finished" and exits
@@ -136,10 +140,10 @@ def run_figures(mode: str | None, speed: float | None, stats: dict | None, host_
 
 
 def _preload_plotting() -> None:
-    """Import matplotlib (0.4-0.5 s, the biggest part of the report's cost) while the two programs
-    start: the plant and then the autopilot import their own modules one after the other, so one of
-    the two cores is idle meanwhile, while during the run both are busy. The report then finds it
-    imported; a failure here is left for the report to raise itself."""
+    """Import matplotlib (0.4-0.5 s, the biggest part of the report's cost) during the run, off the
+    path to the first tick: the two programs start at once, one on each core, but in lockstep they
+    then take turns (one waits while the other works), so a core is mostly free. The report then
+    finds it imported; a failure here is left for the report to raise itself."""
     try:
         import matplotlib
 
@@ -480,10 +484,7 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
     if bus == "udp_multicast":
         bus = f"udp_multicast:{free_udp6_port()}"  # a private bus per run: parallel runs never cross-talk
     preflight_bus(bus)
-    from hil.wire.codecs.can import CanProfile
-
     profile = can_profile_of(scenario, wire)
-    CanProfile.load(profile)  # a bad profile fails here, naming its file and field
 
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -499,7 +500,6 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
                        "engine_address": ENGINE_ADDRESS,
                        "can_profile": profile, "controller": scenario.controller,
                        "duration_s": scenario.duration_s})
-    write_manifest(out, info)
 
     extra = {k: list(v) for k, v in (child_args or {}).items()}
     for name in ("plant-emulator", "autopilot"):
@@ -531,16 +531,24 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
     children = [plant, autopilot]
     steal_before = steal_seconds() if mode != "lockstep" else None
     try:
+        # both programs at once: their start-up (imports, profile, sockets) is most of the time to the
+        # first tick, and each has a core; the order does not matter (the autopilot announces itself
+        # until the plant answers, the plant waits for it)
         plant.start()
-        if report:
-            threading.Thread(target=_preload_plotting, name="preload-matplotlib", daemon=True).start()
-        plant.wait_line("LISTENING", START_TIMEOUT_S)
-        stage("plant_listening")
         autopilot.start()
+        # meanwhile, here: the pre-flight of the profile (a failure stops both programs) and the manifest
+        from hil.wire.codecs.can import CanProfile
+
+        CanProfile.load(profile)  # a bad profile fails here, naming its file and field
+        write_manifest(out, info)
+        plant.wait_line("LISTENING", START_TIMEOUT_S, others=(autopilot,))
+        stage("plant_listening")
         autopilot.wait_line("READY", START_TIMEOUT_S, others=(plant,))
         stage("autopilot_ready")
         plant.wait_line("RUNNING", START_TIMEOUT_S, others=(autopilot,))
         stage("first_tick")
+        if report:
+            threading.Thread(target=_preload_plotting, name="preload-matplotlib", daemon=True).start()
         deadline = time.monotonic() + timeout_s
         seen = 0
         t_plant = 0.0

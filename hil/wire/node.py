@@ -4,7 +4,7 @@ and the bench's node identities (NMEA 2000 source addresses, MAVLink system and 
 A `WireNode` owns a program's CAN bus, its MAVLink endpoint and its CAN profile, and does with them:
 
 - address claim: each NMEA 2000 / J1939 device the program plays claims its address at start-up
-  (`start`), answers ISO requests for the claim and for its 126996 Product Information, and defends
+  (`start`; `request_claims` then asks the devices already on the bus for theirs), answers ISO requests for the claim and for its 126996 Product Information, and defends
   or moves its address in a contention (`decode` answers every network-management frame, through
   `nmea2000.AddressClaimer`); `heartbeat(t, out)` adds each device's 126993 Heartbeat when due
   (every 60 s of simulated time);
@@ -283,6 +283,14 @@ class WireNode:
         for device in self.devices:
             for frame in device.start():
                 self._send_own(frame)
+
+    def request_claims(self) -> None:
+        """One ISO Request for the address claim (60928) to all, from our own device: the devices
+        already on the bus answer with their claims, so a program that joins a running bus knows who
+        is there (`peers`, the NAMEs a ``[sources]`` table may name) and logs their claims, whichever
+        program started first."""
+        if self.devices[0].claimed:
+            self._send_own(n2k.iso_request_frame(n2k.PGN_ADDRESS_CLAIM, self.address))
 
     def heartbeat(self, t: float, out: list) -> None:
         """Append to `out` the 126993 Heartbeat of every device due at simulated time `t` (each

@@ -32,7 +32,20 @@ os.environ.setdefault("MAVLINK20", "1")
 # it with ardupilotmega at the first connection: tens of ms of start-up for nothing)
 os.environ.setdefault("MAVLINK_DIALECT", "ardupilotmega")
 
-from pymavlink import mavutil  # noqa: E402
+import sys  # noqa: E402
+
+# mavutil also imports the MAVLink 1 "all" dialect at import time, only so that PyInstaller bundles
+# find it (its own comment; it ignores a failure): 25 ms of each program's start-up for a module the
+# bench never uses. Blocked for that one import (None in sys.modules makes it fail), then unblocked.
+_V10_ALL = "pymavlink.dialects.v10.all"
+_blocked = _V10_ALL not in sys.modules and "pymavlink.mavutil" not in sys.modules
+if _blocked:
+    sys.modules[_V10_ALL] = None
+try:
+    from pymavlink import mavutil  # noqa: E402
+finally:
+    if _blocked and sys.modules.get(_V10_ALL, 0) is None:
+        del sys.modules[_V10_ALL]
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
 from hil.wire.angles import wrap_2pi  # noqa: E402
