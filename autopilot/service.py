@@ -8,8 +8,9 @@ angle (127245 position) and shaft speed (127488, or RAW_RPM) are taken from whic
 
 Control tick: slaved to the heading sensor (gyro-synchronous control), one tick per heading reading
 at the control rate. Per tick, out go CAN 127245 rudder angle order, 129283 XTE, J1939 TSC1 RPM
-order; MAVLink NAV_CONTROLLER_OUTPUT (xtrack_error), MISSION_CURRENT (active waypoint, mission_state
-COMPLETE when the last waypoint is reached) and HIL_ACTUATOR_CONTROLS stamped with the tick time;
+order; MAVLink NAV_CONTROLLER_OUTPUT (xtrack_error) and HIL_ACTUATOR_CONTROLS stamped with the tick
+time, and MISSION_CURRENT (active waypoint, mission_state COMPLETE when the last waypoint is reached)
+when it changes and once per simulated second;
 every 60 s of simulated time NMEA 2000 126993 Heartbeat (the autopilot is an NMEA 2000 device: it
 claims its address and answers ISO Requests for 60928 and 126996 Product Information, docs/protocol.md);
 once per simulated second also HEARTBEAT (MAV_TYPE_SURFACE_BOAT), 127237 Heading/Track Control (fast
@@ -215,6 +216,7 @@ class AutopilotService:
         self.last_tick_t = None
         self.last_setpoints: Setpoints | None = None
         self.next_heartbeat_t = 0.0
+        self._mission_sent: tuple | None = None  # MISSION_CURRENT's (seq, total, state) last sent on the HIL link
         self.stats = Counter()
         self.tick_s: list[float] = []   # realtime: control step + sending, wall seconds per tick
         self.ready_s: list[float] = []  # realtime: heading in -> orders ready to leave, wall seconds per tick
@@ -349,9 +351,10 @@ class AutopilotService:
         self.costs.lap("hold")
 
     def send_setpoints(self, sp: Setpoints, t_usec: int) -> None:
-        """Lockstep: extras, 127245, 129283, TSC1, NAV_CONTROLLER_OUTPUT, MISSION_CURRENT and
-        HIL_ACTUATOR_CONTROLS last (the answer marker). Realtime: the orders first (127245, TSC1,
-        HIL_ACTUATOR_CONTROLS: latency counts there), telemetry and the once-a-second extras after."""
+        """Lockstep: extras, 127245, 129283, TSC1, NAV_CONTROLLER_OUTPUT, MISSION_CURRENT (on a change
+        and once a second) and HIL_ACTUATOR_CONTROLS last (the answer marker). Realtime: the orders
+        first (127245, TSC1, HIL_ACTUATOR_CONTROLS: latency counts there), telemetry and the
+        once-a-second extras after."""
         cfg = self.config
         self.costs.lap("other")
         t = t_usec * 1e-6
@@ -369,18 +372,22 @@ class AutopilotService:
             packed = [self.mav.pack(hac)]
             self._hold_orders()
             self.node.burst(orders, packed)
-        telemetry = [
-            m.nav_controller_output_encode(0.0, 0.0, int(round(math.degrees(sp.psi_d_rad))) % 360,
-                                           int(round(math.degrees(sp.track_course_rad))) % 360,
-                                           int(min(max(sp.distance_to_wp_m, 0), 65535)), 0.0, 0.0, float(sp.xte_m)),
-            m.mission_current_encode(self._mission_seq(sp), max(len(self.mission.items) - 1, 0),
-                                     mav.mavlink2.MISSION_STATE_COMPLETE if sp.reached
-                                     else mav.mavlink2.MISSION_STATE_ACTIVE, 0),
-        ]
-        self.costs.lap("encode")
         beat = t >= self.next_heartbeat_t
         if beat:
             self.next_heartbeat_t = t + 1.0
+        # NAV_CONTROLLER_OUTPUT every tick: the plant records its XTE (float32, unrounded) in states.csv;
+        # MISSION_CURRENT when it changes (a waypoint reached, the mission complete), else once a second
+        # with the HEARTBEAT: the plant keeps the last one, a ground station needs no more
+        telemetry = [
+            m.nav_controller_output_encode(0.0, 0.0, int(round(math.degrees(sp.psi_d_rad))) % 360,
+                                           int(round(math.degrees(sp.track_course_rad))) % 360,
+                                           int(min(max(sp.distance_to_wp_m, 0), 65535)), 0.0, 0.0, float(sp.xte_m))]
+        mission = (self._mission_seq(sp), max(len(self.mission.items) - 1, 0),
+                   mav.mavlink2.MISSION_STATE_COMPLETE if sp.reached else mav.mavlink2.MISSION_STATE_ACTIVE)
+        if beat or mission != self._mission_sent:
+            telemetry.append(m.mission_current_encode(*mission, 0))
+            self._mission_sent = mission
+        self.costs.lap("encode")
         xte: list = []
         self.node.heartbeat(t, xte)  # 126993 every 60 s, before TSC1 (the last CAN frame of an answer)
         self.node.encode({"xte": sp.xte_m}, xte, t=t)  # 129283 and 127237 at their rates (--can-rate)

@@ -9,9 +9,11 @@
    time (what the phase cost the machine: on a shared machine the wall split also counts the time
    other programs held the CPU); beside it, in the same run, the floor under it: the raw loopback
    UDP round trip between two processes and the in-process loop (`hil run --in-process`: the same
-   pieces without the wire), and the ratio of the lockstep loop to it; and the start-up: each
-   program's imports (``python -X importtime``), the `hil` command's own, and the wall time from
-   the run's start to the first tick, to the end of the run and to the report.
+   pieces without the wire), and the ratio of the lockstep loop to it; the floor the machine allows
+   (in-process time per tick plus one loopback round trip: the least a lockstep tick costs here) as
+   x real time beside the goal, so the table shows whether the goal is within reach; and the
+   start-up: each program's imports (``python -X importtime``), the `hil` command's own, and the
+   wall time from the run's start to the first tick, to the end of the run and to the report.
 2. Realtime at 20 Hz (seed route with dt 0.05 s, 20 Hz control) for ``--duration`` seconds:
    sensor-to-setpoint latency p50/p99 (plant publishes the tick -> the HIL_ACTUATOR_CONTROLS for it
    arrives at the plant's socket, by the kernel's receive stamp) and control-period jitter p50/p99
@@ -188,8 +190,16 @@ def lockstep_bench(out: pathlib.Path, extra: list[str], detail: bool) -> dict:
               f"the floor); lockstep loop / in-process = {loop_wall / floor_s:.2f}")
         print(f"  loopback UDP round trip between two processes: p50 {rtt.p50_ms * 1000:.0f} us, "
               f"p99 {rtt.p99_ms * 1000:.0f} us")
+        # the least a lockstep tick can cost here: the in-process tick (the same pieces, no wire) plus
+        # one loopback round trip (the plant's tick out, the answer back), each measured in this run
+        floor_tick = floor_s / ticks + rtt.p50_ms / 1000.0
+        floor_x = sim / (floor_tick * ticks)
         print(f"  goals: stepping loop {verdict(sim / loop_wall, GOAL_LOCKSTEP_X, True)}, "
               f"whole run {verdict(sim / wall, GOAL_LOCKSTEP_WHOLE_X, True)}")
+        print(f"  floor here: in-process {floor_s / ticks * 1e6:.0f} us + loopback round trip p50 "
+              f"{rtt.p50_ms * 1000:.0f} us = {floor_tick * 1e6:.0f} us a tick -> {floor_x:.0f} x real time at best "
+              f"(goal {GOAL_LOCKSTEP_X:g} x {'within' if floor_x >= GOAL_LOCKSTEP_X else 'BEYOND'} this machine's "
+              f"reach); stepping loop at {sim / loop_wall / floor_x:.0%} of the floor")
         phases = ["encode", "send", "receive", "decode", "control", "model", "sensors", "log", "other"]
         for title, rows in (("wall", (("plant-emulator", plant), ("autopilot", pilot))),
                             ("CPU", (("plant-emulator", plant_cpu), ("autopilot", pilot_cpu)))):
@@ -315,6 +325,12 @@ def main(argv=None) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    import compileall
+
+    # the programs' bytecode written first (what `make bench` does too), so the start-up figures are
+    # the programs', not the compiler's where the environment forbids writing it (PYTHONDONTWRITEBYTECODE)
+    for package in ("hil", "autopilot", "plant_emulator"):
+        compileall.compile_dir(ROOT / package, quiet=1)
     print(f"load average before: {', '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
     with tempfile.TemporaryDirectory(prefix="bench_wire_") as tmp:
         base = pathlib.Path(args.out) if args.out else pathlib.Path(tmp)

@@ -57,6 +57,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bus", default="udp_multicast", help="CAN bus spec: socketcan:vcan0, udp_multicast[:PORT], virtual:NAME")
     p.add_argument("--can-profile", default="default", help="CAN profile name or TOML path (default: default)")
     p.add_argument("--orders", choices=["can", "mavlink"], default="can", help="which orders drive the gear and engine")
+    p.add_argument("--source", choices=["all", "nmea2000", "mavlink"], default="all",
+                   help="where the autopilot reads position and heading (its --source): nmea2000 = MAVLink "
+                        "carries only HIL_STATE_QUATERNION, the tick marker (HIL_GPS and RAW_RPM would go "
+                        "unread); mavlink or all (default: an autopilot we know nothing of) = also HIL_GPS "
+                        "and RAW_RPM. CAN carries every reading either way")
     p.add_argument("--out", default="out/plant", help="directory for states.csv, can.log, mavlink.tlog, plant_stats.json")
     p.add_argument("--lockstep-timeout", type=float, default=2.0, help="seconds to wait for one tick's answer")
     p.add_argument("--peer-timeout", type=float, default=30.0, help="seconds to wait for the autopilot's HEARTBEAT")
@@ -130,7 +135,7 @@ def main(argv=None) -> int:
         return 2
     options = EmulatorOptions(
         mode=args.mode, speed=args.speed, mavlink_url=args.mavlink, bus=args.bus, can_profile=args.can_profile,
-        out_dir=args.out, orders=args.orders, lockstep_timeout_s=args.lockstep_timeout,
+        out_dir=args.out, orders=args.orders, source=args.source, lockstep_timeout_s=args.lockstep_timeout,
         peer_timeout_s=args.peer_timeout, progress_every_s=args.progress_every,
         plant_address=PLANT_ADDRESS if args.address is None else args.address,
         autopilot_address=AUTOPILOT_ADDRESS if args.autopilot_address is None else args.autopilot_address,

@@ -4,9 +4,11 @@ steering gear and engine would be.
 Each plant step (the scenario's dt) the emulator publishes the readings the sensor models
 (`plant_emulator.sensors`) make due, on CAN through the DBC profile (NMEA 2000 127245 rudder position,
 127488 shaft speed, 129025 + 129026 position and COG/SOG, 127251 rate of turn, 127250 heading) and on
-MAVLink (RAW_RPM, HIL_GPS, HIL_STATE_QUATERNION), and applies the autopilot's orders through the
-steering gear and shaft models of `plant_emulator.simulator`: rudder angle order from 127245 and RPM
-order from J1939 TSC1 (authoritative by default, ``--orders can``), or from HIL_ACTUATOR_CONTROLS
+MAVLink (HIL_STATE_QUATERNION: heading, and the lockstep tick marker; RAW_RPM and HIL_GPS too unless
+the autopilot reads NMEA 2000, ``--source nmea2000``, as `hil run`'s does by default: nothing is
+encoded that nobody reads), and applies the autopilot's orders through the steering gear and shaft
+models of `plant_emulator.simulator`: rudder angle order from 127245 and RPM order from J1939 TSC1
+(authoritative by default, ``--orders can``), or from HIL_ACTUATOR_CONTROLS
 (``--orders mavlink``); the other source is received and logged. No order (the autopilot in
 standby: 127245 with the angle order not available, or HIL_ACTUATOR_CONTROLS with the armed flag
 clear) hands the rudder to the helm (`scenario_plant.helm_rudder`: the scenario's `[[helm]]`,
@@ -172,6 +174,7 @@ class EmulatorOptions:
     can_profile: str = "default"
     out_dir: str = "out/plant"
     orders: str = "can"
+    source: str = "all"           # the autopilot's --source: nmea2000 = MAVLink carries only the tick marker
     lockstep_timeout_s: float = 2.0
     peer_timeout_s: float = 30.0
     progress_every_s: float = 10.0
@@ -415,9 +418,10 @@ class PlantEmulator:
             c = by["compass"]
             encode({"heading": c["heading_rad"]}, frames, t=t, device=devices["compass"],
                    fields={"Reference": 1, "Deviation": c["deviation_rad"], "Variation": c["variation_rad"]})
-        if "shaft" in by:
+        mav_sensors = self.opt.source != "nmea2000"  # else nobody reads HIL_GPS and RAW_RPM: not encoded
+        if mav_sensors and "shaft" in by:
             self._pack_mav(mav.raw_rpm(mav.ShaftSpeed(rpm=by["shaft"]["rpm"])), packets)
-        if gnss_latlon is not None:
+        if mav_sensors and gnss_latlon is not None:
             g = by["gnss"]
             self._pack_mav(mav.hil_gps(mav.GpsFix(t=t, lat_deg=gnss_latlon[0], lon_deg=gnss_latlon[1],
                                                   vn=g["vn_mps"], ve=g["ve_mps"], cog=g["cog_rad"], sog=g["sog_mps"])),

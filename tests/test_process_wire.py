@@ -183,6 +183,28 @@ def test_wire_logs_decode_to_the_states_csv_values(lockstep_runs):
         assert msg.controls[2] * rpm_max == pytest.approx(row["rpm_order"], abs=0.13)  # CAN 0.125 rpm steps
 
 
+def test_the_lockstep_tick_carries_on_mavlink_only_what_is_read(lockstep_runs):
+    # the autopilot reads NMEA 2000 (the default source): the plant's MAVLink is the tick marker
+    # alone, no HIL_GPS or RAW_RPM; the autopilot's NAV_CONTROLLER_OUTPUT goes every tick (its XTE is
+    # states.csv's) and MISSION_CURRENT on a change and once a second, not every tick
+    from hil.wire.node import AUTOPILOT_COMPONENT, PLANT_COMPONENT
+
+    rows = read_states_csv(lockstep_runs["tmp"] / "a" / "states.csv")
+    log = [(t, msg) for t, msg in read_tlog(lockstep_runs["tmp"] / "a" / "mavlink.tlog")]
+    plant = [msg.get_type() for _t, msg in log if msg.get_srcComponent() == PLANT_COMPONENT]
+    assert set(plant) == {"HIL_STATE_QUATERNION"} and len(plant) == len(rows)
+    pilot = [(t, msg) for t, msg in log if msg.get_srcComponent() == AUTOPILOT_COMPONENT]
+    kinds = [msg.get_type() for _t, msg in pilot]
+    assert kinds.count("NAV_CONTROLLER_OUTPUT") == kinds.count("HIL_ACTUATOR_CONTROLS") == len(rows)
+    mission = [(t, int(msg.seq), int(msg.mission_state)) for t, msg in pilot if msg.get_type() == "MISSION_CURRENT"]
+    changed = [t for (t, *now), (_t, *before) in zip(mission[1:], mission) if now != before]
+    duration = rows[-1]["t_s"] - rows[0]["t_s"]
+    assert abs(len(mission) - duration - len(changed)) <= 2
+    # each change went out at the tick it happened: states.csv's waypoint column moves at those ticks
+    moved = [r["t_s"] for a, r in zip(rows, rows[1:]) if r["wp_index"] != a["wp_index"]]
+    assert moved and moved == pytest.approx(changed, abs=1e-6)  # waypoint 1 -> 2 at the turn
+
+
 def test_every_tsc1_goes_to_the_engine_controller_and_the_rates_hold_on_the_bus(lockstep_runs):
     # as canboat would see the bus: every TSC1 goes to the plant's engine controller at 0x00 (its claim:
     # test_both_programs_claim_their_nmea2000_address_on_the_bus); the autopilot's 129283 and 127237 go

@@ -12,7 +12,7 @@ import pytest
 
 from hil.wire.codecs import nmea2000 as n2k
 from hil.wire.errors import ConfigError
-from hil.wire.node import PLANT_DEVICES
+from hil.wire.node import PLANT_COMPONENT, PLANT_DEVICES
 from plant_emulator.faults import parse_faults
 from plant_emulator.wire_faults import FLOOD_ID, WireFaults
 
@@ -154,12 +154,18 @@ def test_wire_faults_act_over_the_wire_in_lockstep(tmp_path):
     # 100/s over [10, 20): the last burst in the window is the step at 19.9 s (plant step resolution)
     assert injected["bus_flood"] == pytest.approx(1000, abs=12)
     assert pilot["can_stats"]["unknown_id"] >= injected["bus_flood"]
-    assert injected["can_corrupt"] > 0 and injected["mavlink_loss"] > 0
+    assert injected["can_corrupt"] > 0
+    # the autopilot reads NMEA 2000 ([wire] source default): the plant's only MAVLink is the tick
+    # marker, which lockstep spares, so mavlink_loss has nothing to drop (its test: the next one)
+    assert injected.get("mavlink_loss", 0) == 0
     # about 10 % of the plant's frames lost (the heading frames, lockstep's tick markers, spared)
     share = injected["can_loss"] / (plant["can_sent"] + injected["can_loss"])
     assert 0.05 < share < 0.11
-    # what the autopilot saw: every frame that went on the wire, the wrong lengths rejected
-    assert pilot["can_received"] == plant["can_sent"]
+    # what the autopilot saw: every frame that went on the wire, the wrong lengths rejected; besides
+    # the plant's bursts (can_sent) only the claims and ISO requests its devices sent on their own
+    # (at start, and as answers to the autopilot's request: how many depends on who started first)
+    assert pilot["can_received"] == plant["can_sent"] + pilot["claims_and_requests_received"]
+    assert 4 <= pilot["claims_and_requests_received"] <= 9
     # (a short frame holding every mapped field is still decoded: docs/faults.md, short_frame_padded)
     stats = pilot["can_stats"]
     assert stats.get("wrong_dlc", 0) > 0
@@ -169,15 +175,34 @@ def test_wire_faults_act_over_the_wire_in_lockstep(tmp_path):
             and n2k.parse_id(f.arbitration_id).source in (*PLANT_DEVICE_ADDRESSES, 254)]
     assert len(sent) >= plant["can_sent"]
     assert sum(f.arbitration_id == FLOOD_ID for f in sent) == injected["bus_flood"]
-    # mavlink_loss: the tlog (what went on the wire) has about half the fixes in its window
     from hil.wire.logs import read_tlog
 
-    fixes = [t for t, msg in read_tlog(out / "mavlink.tlog") if msg.get_type() == "HIL_GPS"]
+    sent = {msg.get_type() for _t, msg in read_tlog(out / "mavlink.tlog") if msg.get_srcComponent() == PLANT_COMPONENT}
+    assert sent == {"HIL_STATE_QUATERNION"}  # HIL_GPS and RAW_RPM would go unread: not sent
+    # this seed loses the first position fixes: those ticks have no data and are still answered
+    assert pilot["ticks_without_data"] >= 1
+    assert plant.get("lockstep_timeouts", 0) == 0
+
+
+def test_mavlink_loss_acts_over_the_wire_where_the_autopilot_reads_mavlink(tmp_path):
+    """With ``[wire] source = "mavlink"`` the plant sends HIL_GPS (and RAW_RPM) too: there the tlog
+    (what went on the wire) has about half the fixes in the loss window, the tick markers all."""
+    from hil.bench.runner import run_over_wire
+    from hil.wire.logs import read_tlog
+    from hil.wire.scenario import load_scenario
+
+    loss = '[[faults]]\nkind = "mavlink_loss"\nstart_s = 30.0\nend_s = 40.0\nprobability = 0.5\n'
+    path = seed_route(tmp_path, '[wire]\nsource = "mavlink"\n\n' + loss, 40.0)
+    run_over_wire(load_scenario(path), path, mode="lockstep", out_dir=tmp_path / "run", report=False)
+    plant = json.loads((tmp_path / "run" / "plant_stats.json").read_text())
+    log = [(t, msg.get_type()) for t, msg in read_tlog(tmp_path / "run" / "mavlink.tlog")
+           if msg.get_srcComponent() == PLANT_COMPONENT]
+    fixes = [t for t, kind in log if kind == "HIL_GPS"]
     before = sum(20.0 <= t < 30.0 for t in fixes)
     during = sum(30.0 <= t < 40.0 for t in fixes)
     assert before > 0 and 0.3 * before < during < 0.7 * before
-    # this seed loses the first position fixes: those ticks have no data and are still answered
-    assert pilot["ticks_without_data"] >= 1
+    assert plant["injected"]["mavlink_loss"] > before - during  # RAW_RPM lost too
+    assert sum(kind == "HIL_STATE_QUATERNION" for _t, kind in log) == plant["ticks"]  # markers spared
     assert plant.get("lockstep_timeouts", 0) == 0
 
 

@@ -339,8 +339,9 @@ def states_from_logs(out_dir, info: RunInfo | None = None, can_profile: str | No
     127251, rudder angle from 127245 position, shaft rpm from 127488 (each from its plant device, the
     compass aside),
     rudder order from 127245 angle order and rpm order from TSC1 (from the autopilot's address), XTE
-    from NAV_CONTROLLER_OUTPUT and the waypoint from MISSION_CURRENT. u and v are the ground velocity
-    of HIL_GPS (cm/s) in the body frame, i.e. through the water only in calm water. Values are the
+    from NAV_CONTROLLER_OUTPUT and the waypoint from MISSION_CURRENT (the latest at each tick). u and v
+    are the latest fix's ground velocity (cm/s, as HIL_STATE_QUATERNION carries it with each tick) in
+    the body frame, i.e. through the water only in calm water. Values are the
     measured ones: with sensor noise or latency configured they differ from the true states.csv.
     """
     from hil.wire.codecs.can import CanProfile
@@ -366,17 +367,16 @@ def states_from_logs(out_dir, info: RunInfo | None = None, can_profile: str | No
     ticks: list[int] = []
     per_tick: dict[int, dict] = {}
     current = None
-    gps_v = (0.0, 0.0)
     mav_by_time: list = []
     for stamp, msg in read_tlog(out_dir / "mavlink.tlog"):
         mtype = msg.get_type()
         src = msg.get_srcComponent()
         if mtype == "HIL_STATE_QUATERNION":
+            # the plant's HIL_STATE_QUATERNION carries the latest fix's ground velocity (the HIL_GPS
+            # vn/ve, to the same cm/s), and it goes every tick whatever the autopilot reads
             current = int(msg.time_usec)
             ticks.append(current)
-            per_tick[current] = {"yaw_rate": float(msg.yawspeed), "vn": gps_v[0], "ve": gps_v[1]}
-        elif mtype == "HIL_GPS":
-            gps_v = (msg.vn * 0.01, msg.ve * 0.01)
+            per_tick[current] = {"yaw_rate": float(msg.yawspeed), "vn": msg.vx * 0.01, "ve": msg.vy * 0.01}
         mav_by_time.append((int(round(stamp * 1e6)), mtype, msg, src))
     answers: dict[int, dict] = {}
     for t_usec, mtype, msg, _src in mav_by_time:

@@ -510,7 +510,7 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
     env = child_env()
     plant = Child("plant-emulator", _python_module("plant_emulator") + [
         str(scenario_path), "--mode", mode, "--speed", repr(float(speed)), "--mavlink", f"udpin:127.0.0.1:{port}",
-        "--bus", bus, "--can-profile", profile, "--orders", wire.orders, "--out", str(out), "--lockstep-timeout", repr(wire.lockstep_timeout_s),
+        "--bus", bus, "--can-profile", profile, "--orders", wire.orders, "--source", wire.source, "--out", str(out), "--lockstep-timeout", repr(wire.lockstep_timeout_s),
         "--duration", repr(float(scenario.duration_s)),
         "--progress-every", repr(progress_every)] + list(extra.get("plant-emulator", [])),
         out / "plant-emulator.stderr", env=env)

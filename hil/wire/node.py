@@ -306,9 +306,9 @@ class WireNode:
     # ------------------------------------------------------------------ receive
     def decode(self, frame: can.Message) -> DecodedFrame | None:
         """A received frame's values through the profile, or None: network management (address
-        claims and ISO requests, answered here for every device; other devices' heartbeats and
-        product information frames, counted ``heartbeats_received`` and
-        ``product_information_frames_received``),
+        claims and ISO requests, counted ``claims_and_requests_received`` and answered here for every
+        device; other devices' heartbeats and product information frames, counted
+        ``heartbeats_received`` and ``product_information_frames_received``),
         a frame from a source we do not accept, a destination-specific frame to another device
         (counted ``not_for_us``: a TSC1 for another engine), or anything the profile drops (counted in
         its stats). Never raises."""
@@ -320,6 +320,7 @@ class WireNode:
                 elif pgn == n2k.PGN_PRODUCT_INFORMATION:
                     self.stats["product_information_frames_received"] += 1
                 else:
+                    self.stats["claims_and_requests_received"] += 1
                     for device in self.devices:
                         for reply in device.handle(frame):
                             self._send_own(reply)
