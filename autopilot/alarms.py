@@ -17,7 +17,7 @@ Alerts (`ALERTS`; limits in `AlertLimits`, autopilot parameters `ALRT_*`, docs/f
 | off_heading | alarm | engaged: heading away from the heading ordered beyond the limit for the delay |
 | course_difference | alarm | TRACK/NAV: heading away from the track course beyond the limit for the delay |
 | steering_failure | alarm | the rudder does not follow the order further than the gear's rate explains, or its feedback is lost |
-| propulsion_failure | alarm | shaft speed away from the rpm order beyond the limit for the delay |
+| propulsion_failure | alarm | shaft speed away from the rpm order beyond the limit for the delay, or its feedback lost |
 | low_speed | warning | TRACK/NAV: speed over ground under `low_speed_mps` for the delay |
 | wheel_over | warning | the early course-change indication before a wheel-over (guidance) |
 | end_of_track | warning | the last waypoint reached |
@@ -190,6 +190,7 @@ class AlertLimits:
     rudder_feedback_timeout_s: float | None = 2.0  # rudder feedback older than this
     propulsion_limit_rpm: float | None = 10.0    # shaft speed further than this from the order ...
     propulsion_delay_s: float = 30.0             # ... for this long
+    shaft_feedback_timeout_s: float | None = 2.0  # shaft speed feedback older than this
     low_speed_mps: float | None = 1.0            # speed over ground under this in TRACK/NAV ...
     low_speed_delay_s: float = 10.0              # ... for this long
     plant_link_timeout_s: float | None = 3.0     # nothing at all from the plant for this long
@@ -353,6 +354,7 @@ class TrackFacts:
     rudder_t: float | None = None   # when the rudder feedback was measured (None: at t)
     rpm_order: float | None = None
     rpm: float | None = None
+    rpm_t: float | None = None      # when the shaft speed was measured (None: at t)
     wheel_over: bool = False        # guidance's early course-change indication
     leg_switched: bool = False      # the active leg changed at this tick (a turn begins)
     end_of_track: bool = False      # the last waypoint reached
@@ -578,11 +580,16 @@ class Supervisor:
                      t, lambda: f"heading {diff or 0.0:.0f} deg from the track course" if cond
                      else "heading along the track course again", events)
         self._steering(f, dt, events)
-        # propulsion: shaft speed away from the order for the delay
+        # propulsion: shaft speed away from the order for the delay; or, once seen, no shaft speed
+        # feedback for its timeout (the last reading repeated would hide a stopped engine)
+        shaft_age = t - (t if f.rpm_t is None else f.rpm_t)
+        silent = f.rpm is not None and f.rpm_order is not None and timed_out(shaft_age, L.shaft_feedback_timeout_s)
         apart = abs(f.rpm_order - f.rpm) if (f.rpm_order is not None and f.rpm is not None) else None
         cond = L.propulsion_limit_rpm is not None and apart is not None and apart > L.propulsion_limit_rpm
-        self._change(PROPULSION_FAILURE, self._delays["propulsion"].hold(t, cond, L.propulsion_delay_s), t,
-                     lambda: f"shaft {f.rpm or 0.0:.0f} rpm, ordered {f.rpm_order or 0.0:.0f} rpm" if cond
+        held = self._delays["propulsion"].hold(t, cond, L.propulsion_delay_s)
+        self._change(PROPULSION_FAILURE, held or silent, t,
+                     lambda: f"no shaft speed feedback for {shaft_age:.1f} s" if silent
+                     else f"shaft {f.rpm or 0.0:.0f} rpm, ordered {f.rpm_order or 0.0:.0f} rpm" if cond
                      else "shaft speed follows the order again", events)
         # low speed: TRACK/NAV, under the minimum for the delay
         cond = (tracking and L.low_speed_mps is not None and f.sog_mps is not None

@@ -436,7 +436,7 @@ class Autopilot:
             heading_order_rad=heading_order, xte_m=g.xte_m if g is not None else None,
             track_course_rad=g.track_course_rad if g is not None else None, sog_mps=nav.sog_mps,
             rudder_order_rad=rudder, rudder_rad=meas.rudder_rad, rudder_t=meas.rudder_t, rpm_order=rpm,
-            rpm=meas.rpm, wheel_over=g is not None and g.course_change_warning,
+            rpm=meas.rpm, rpm_t=meas.rpm_t, wheel_over=g is not None and g.course_change_warning,
             leg_switched=g is not None and g.switched,
             end_of_track=g is not None and g.reached, last_input_t=last_input_t(meas)))
         return Setpoints(t=nav.t, rudder_order_rad=rudder, rpm_order=rpm,

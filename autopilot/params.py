@@ -80,6 +80,7 @@ PARAMS: dict[str, ParamSpec] = {p.name: p for p in [
         ("ALRT_RUDFB_S", "rudder_feedback_timeout_s", "s", 0.0, 600.0, "steering_failure: no rudder feedback"),
         ("ALRT_RPM", "propulsion_limit_rpm", "rpm", 0.0, 10000.0, "propulsion_failure: shaft from order beyond"),
         ("ALRT_RPM_S", "propulsion_delay_s", "s", 0.0, 3600.0, "propulsion_failure: ... for this long"),
+        ("ALRT_RPMFB_S", "shaft_feedback_timeout_s", "s", 0.0, 600.0, "propulsion_failure: no shaft feedback"),
         ("ALRT_SPD_MPS", "low_speed_mps", "m/s", 0.0, 30.0, "low_speed: speed over ground under this"),
         ("ALRT_SPD_S", "low_speed_delay_s", "s", 0.0, 3600.0, "low_speed: ... for this long"),
         ("ALRT_LINK_S", "plant_link_timeout_s", "s", 0.0, 600.0, "plant_link_lost: nothing for this long"),

@@ -184,6 +184,15 @@ def test_a_halved_gear_rate_on_a_large_order_is_a_failure_and_lost_feedback_too(
     assert changes(ev, "steering_failure") == [(6.0, ACTIVE_UNACKNOWLEDGED)]
 
 
+def test_lost_shaft_feedback_is_a_propulsion_failure_at_its_timeout_and_rectified_when_back():
+    """The last shaft reading repeated would hide a stopped engine for the whole propulsion delay."""
+    sup = Supervisor(limits=AlertLimits(shaft_feedback_timeout_s=2.0, **QUIET))
+    ev = run(sup, 12.0, lambda t: facts(t, rpm_t=t if (t < 4.0 or t >= 9.0) else 3.9))
+    assert changes(ev, "propulsion_failure") == [(5.9, ACTIVE_UNACKNOWLEDGED), (9.0, RECTIFIED_UNACKNOWLEDGED)]
+    sup = Supervisor(limits=AlertLimits(shaft_feedback_timeout_s=0.0, **QUIET))   # 0: never
+    assert changes(run(sup, 12.0, lambda t: facts(t, rpm_t=min(t, 3.9))), "propulsion_failure") == []
+
+
 def test_limits_of_zero_mean_never_and_bad_limits_are_refused():
     assert AlertLimits(off_track_m=0.0).off_track_m is None
     for bad in (-1.0, math.nan, "5", True):
