@@ -173,6 +173,13 @@ class Plausibility:
       fall-back (`autopilot.alarms`, position_lost after its timeout) acts as for a lost receiver.
       Refusals that persist `position_reanchor_s` mean the receiver really is elsewhere (an antenna
       moved, a jump that stays): the next fix is accepted and counted (``position_reanchored``);
+    - a frozen receiver: fixes bit for bit the same position while the speed over ground (the fix's
+      SOG, else the last accepted) says the ship has moved more than `position_jump_margin_m` since
+      the first of them. A moving receiver never repeats a position (129025 resolves 1 cm; noise
+      alone moves it), so the repeats are refused and counted (``frozen_position``) and the first of
+      them, the last real fix, is handed on with its own time: it ages, and position_lost follows at
+      its timeout as for a silent receiver. A frozen position is never re-anchored on; the first fix
+      that moves again is judged as usual;
     - SOG/COG: SOG over `max_speed_mps`, or changed from the last accepted by more than
       `max_accel_mps2` x the time between them + 0.5 m/s, or COG over `max_drift_angle_deg` from the
       heading while SOG is over 2 m/s, refuses the pair (the estimator then takes the velocity from
@@ -197,8 +204,10 @@ class Plausibility:
         self._refused_since = None
         self._sog = None   # (time, SOG) last accepted
         self._rate = None  # (time, rate of turn) last accepted
+        self._same = None  # (fix time, lat_deg, lon_deg) of the first fix of the present run of one position
+        self._frozen = False  # that run is a frozen receiver's (class doc)
         self.stats = {"implausible_position": 0, "implausible_velocity": 0, "implausible_yaw_rate": 0,
-                      "position_reanchored": 0}
+                      "position_reanchored": 0, "frozen_position": 0}
 
     def screen(self, meas: Measurements) -> Measurements:
         c = self.config
@@ -208,7 +217,7 @@ class Plausibility:
         if new_fix:
             self._last_fix_t = fix_t
             self._judge_fix(meas, fix_t)
-        if self._accepted is not None and self._refused_since is not None:
+        if self._accepted is not None and (self._refused_since is not None or self._frozen):
             t0, lat0, lon0, _n0, _e0 = self._accepted
             changes.update(lat_deg=lat0, lon_deg=lon0, fix_t=t0)
         sog, cog = _finite_or_none(meas.sog_mps), _finite_or_none(meas.cog_rad)
@@ -242,6 +251,18 @@ class Plausibility:
             north, east = to_local(lat, lon, self.origin)
         except (TypeError, ValueError, ArithmeticError):
             north = east = math.nan
+        if self._same is not None and lat == self._same[1] and lon == self._same[2]:
+            sog = _finite_or_none(meas.sog_mps)
+            if sog is None and self._sog is not None:
+                sog = self._sog[1]
+            if self._frozen or (sog is not None and sog * (fix_t - self._same[0]) > c.position_jump_margin_m):
+                self.stats["frozen_position"] += 1
+                if not self._frozen and math.isfinite(north) and math.isfinite(east):
+                    self._accepted = (self._same[0], lat, lon, north, east)  # the last real fix
+                self._frozen = True
+                return
+        else:
+            self._same, self._frozen = (fix_t, lat, lon), False
         if self._accepted is not None:
             t0, _lat0, _lon0, n0, e0 = self._accepted
             jump = math.hypot(north - n0, east - e0)

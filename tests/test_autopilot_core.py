@@ -148,7 +148,7 @@ def test_a_corrupted_fix_is_refused_and_counted():
         sp = ap.step(dataclasses.replace(meas(t, north, 0.0, 0.0), fix_t=t))
     assert sp.wp_index == 1 and ap.nav.north_m == pytest.approx(fixes[-1][1], abs=1e-6)
     assert ap.plausibility.stats == {"implausible_position": 1, "implausible_velocity": 0,
-                                     "implausible_yaw_rate": 0, "position_reanchored": 0}
+                                     "implausible_yaw_rate": 0, "position_reanchored": 0, "frozen_position": 0}
     # a SOG no ship makes, a COG across the heading, a rate of turn of 90 deg/s: refused, counted
     t = fixes[-1][0] + 0.1
     ap.step(dataclasses.replace(meas(t, fixes[-1][1] + 0.7, 0.0, 0.0, sog=300.0), fix_t=t))
@@ -157,6 +157,30 @@ def test_a_corrupted_fix_is_refused_and_counted():
     stats = ap.plausibility.stats
     assert stats["implausible_velocity"] == 2 and stats["implausible_yaw_rate"] == 1
     assert abs(ap.nav.yaw_rate_radps) < math.radians(1.0) and ap.nav.sog_mps < 10.0
+
+
+def test_a_frozen_receiver_is_refused_and_the_position_lost_from_its_last_real_fix():
+    """A receiver repeating its last fix (position, SOG, COG) while the SOG says 7 m/s: the repeats
+    are refused and counted, the last real fix ages from its own time (position_lost at its timeout,
+    dead reckoning meanwhile), and the first fix that moves again is taken; a ship at rest may repeat
+    its position."""
+    ap = Autopilot(config(navigation=NavigationConfig(filter="lowpass")))
+    lost = []
+    for k in range(200):
+        t = k / 10
+        fix_t = float(k // 10)
+        north = 100.0 + 7.0 * (4.0 if 4.0 <= fix_t < 12.0 else fix_t)  # frozen at the 4 s fix over 5-11 s
+        sp = ap.step(dataclasses.replace(meas(t, north, 0.0, 0.0), fix_t=fix_t))
+        lost += [(round(e.t, 1), e.state) for e in sp.alerts if e.id == "position_lost"]
+        if t == 11.0:
+            assert ap.nav.north_m == pytest.approx(100.0 + 7.0 * 11.0, abs=0.5)   # dead reckoning
+    assert lost == [(4.0 + ap.config.position_timeout_s, "active_unacknowledged"), (12.0, "rectified_unacknowledged")]
+    assert ap.plausibility.stats["frozen_position"] == 6 and ap.plausibility.stats["position_reanchored"] == 0
+    assert ap.nav.north_m == pytest.approx(100.0 + 7.0 * 19.9, abs=0.5)
+    ap = Autopilot(config(navigation=NavigationConfig(filter="lowpass")))
+    for k in range(100):  # at rest: the same position at every fix, SOG 0
+        ap.step(dataclasses.replace(meas(k / 10, 100.0, 0.0, 0.0, sog=0.0), fix_t=float(k // 10)))
+    assert ap.plausibility.stats["frozen_position"] == 0
 
 
 def test_a_jump_that_stays_is_accepted_after_the_reanchor_time():
