@@ -110,6 +110,9 @@ def test_kill_plant_is_resumed_and_the_record_is_whole(tiny):
     # the autopilot lost its heading while the plant was gone, within its timeout, and fell back to standby
     r = rows["kill_plant"]
     assert r["alert_after_s"] is not None and r["alert_after_s"] <= 3.0 and r["safe_state_reached"]
+    # metrics.json's alerts on the plant's clock, as the window is (the autopilot keeps its own)
+    lost = next(a for a in metrics["alerts"] if a["id"] == "heading_lost" and a["state"].startswith("active"))
+    assert window["killed_at_s"] - 1.0 <= lost["t_s"] <= window["start_s"] + 3.0
     assert "exited" not in (run / "plant-emulator.stderr").read_text()
 
 
@@ -172,3 +175,25 @@ def test_process_faults_are_refused_in_lockstep_and_in_process(tmp_path):
     with pytest.raises(ConfigError, match=r"faults\[0\]\.kind") as info:
         run_in_process(load_scenario(path))
     assert "no process to kill" in str(info.value)
+
+
+def test_metrics_alerts_are_taken_from_the_autopilot_clock_to_the_plant_s(tmp_path):
+    """An accelerated autopilot's clock runs from its own start: 12.5 s behind the plant's here, and
+    set back to 0 by a restart (the answers after the restart are the ones that count)."""
+    from hil.bench.runner import autopilot_alerts
+    from hil.wire import logs
+    from hil.wire.codecs import mavlink as mv
+    from hil.wire.node import AUTOPILOT_COMPONENT
+
+    codec = mv.MavlinkCodec(1, AUTOPILOT_COMPONENT)
+    with logs.TlogWriter(tmp_path / "mavlink.tlog") as w:
+        for k in range(100):  # the killed autopilot's answers: 3 s behind
+            msg = mv.hil_actuator_controls(mv.ActuatorOrders(0.1 * k, 0.0, 80.0), 0.6, 200.0)
+            w.write(codec.pack(msg), time_usec=int((0.1 * k + 3.0) * 1e6))
+        for k in range(200):  # the restarted one's: from 0 again, 12.5 s behind
+            msg = mv.hil_actuator_controls(mv.ActuatorOrders(0.1 * k, 0.0, 80.0), 0.6, 200.0)
+            w.write(codec.pack(msg), time_usec=int((0.1 * k + 12.5) * 1e6))
+    record = {"t_s": 4.2, "id": "heading_lost", "severity": "alarm", "state": "active_unacknowledged", "text": "x"}
+    (tmp_path / "autopilot_stats.json").write_text(json.dumps({"alerts": [record]}))
+    [alert] = autopilot_alerts(tmp_path)
+    assert alert == {**record, "t_s": pytest.approx(16.7, abs=1e-3)}

@@ -58,6 +58,8 @@ import numpy as np
 from hil.wire.errors import ConfigError, UserError
 from hil.wire.schema import Table, read_toml
 
+from hil.bench.runner import autopilot_clock
+
 DEFAULT_MATRIX = pathlib.Path(__file__).resolve().parents[2] / "faults" / "seed_matrix.toml"
 MODES = ("lockstep", "accelerated", "realtime")
 SAFE_STATES = ("track", "standby", "heading", "any")
@@ -196,37 +198,6 @@ def alert_ids() -> set:
 
 
 # ---------------------------------------------------------------- what a run directory says
-
-def autopilot_clock(out: pathlib.Path):
-    """A function taking a time on the autopilot's clock to the plant's. Lockstep: the identity (the
-    autopilot's time is the plant's). Realtime and accelerated: the autopilot runs its own clock
-    from its start (a restart sets it back to 0), while the plant's time falls behind the wall clock
-    when it runs late; so the offset is taken locally, from the answers (HIL_ACTUATOR_CONTROLS) in
-    the tlog just before the time asked for: the plant's receive time minus the tick time the
-    answer carries, the median of the last 20, over the autopilot run whose records are read (the
-    answers after the last time their stamps went back)."""
-    from hil.wire.logs import read_tlog
-
-    path = out / "mavlink.tlog"
-    pairs = []
-    if path.exists():
-        pairs = [(msg.time_usec * 1e-6, t) for t, msg in read_tlog(path) if msg.get_type() == "HIL_ACTUATOR_CONTROLS"]
-    for k in range(len(pairs) - 1, 0, -1):
-        if pairs[k][0] < pairs[k - 1][0] - 1.0:
-            pairs = pairs[k:]
-            break
-    if not pairs:
-        return lambda t: t
-    stamps = np.array([p[0] for p in pairs])
-    diffs = np.array([p[1] - p[0] for p in pairs])
-
-    def to_plant(t: float) -> float:
-        k = int(np.searchsorted(stamps, t, side="right"))
-        window = diffs[max(0, k - 20):k] if k > 0 else diffs[:20]
-        return float(t + np.median(window))
-
-    return to_plant
-
 
 def run_alerts(out: pathlib.Path, clock=None) -> list[dict]:
     """The run's alert records ``{t_s, id, severity, state, text}`` in time order (module doc); the

@@ -109,15 +109,59 @@ TIMING_KEYS = ("latency_p50_ms", "latency_p99_ms", "latency_max_ms", "jitter_p50
                "late_ticks", "late_tick_tolerance_ms", "tick_late_p99_ms", "tick_late_max_ms")
 
 
+def autopilot_clock(out: pathlib.Path):
+    """A function taking a time on the autopilot's clock to the plant's. Lockstep: the identity (the
+    autopilot's time is the plant's). Realtime and accelerated: the autopilot runs its own clock
+    from its start (a restart sets it back to 0), while the plant's time falls behind the wall clock
+    when it runs late; so the offset is taken locally, from the answers (HIL_ACTUATOR_CONTROLS) in
+    the tlog just before the time asked for: the plant's receive time minus the tick time the
+    answer carries, the median of the last 20, over the autopilot run whose records are read (the
+    answers after the last time their stamps went back)."""
+    import numpy as np
+
+    from hil.wire.logs import read_tlog
+
+    path = out / "mavlink.tlog"
+    pairs = []
+    if path.exists():
+        pairs = [(msg.time_usec * 1e-6, t) for t, msg in read_tlog(path) if msg.get_type() == "HIL_ACTUATOR_CONTROLS"]
+    for k in range(len(pairs) - 1, 0, -1):
+        if pairs[k][0] < pairs[k - 1][0] - 1.0:
+            pairs = pairs[k:]
+            break
+    if not pairs:
+        return lambda t: t
+    stamps = np.array([p[0] for p in pairs])
+    diffs = np.array([p[1] - p[0] for p in pairs])
+
+    def to_plant(t: float) -> float:
+        k = int(np.searchsorted(stamps, t, side="right"))
+        window = diffs[max(0, k - 20):k] if k > 0 else diffs[:20]
+        return float(t + np.median(window))
+
+    return to_plant
+
+
 def autopilot_alerts(out_dir) -> list:
     """metrics.json's ``alerts`` of a two-process run: every alert state change the autopilot kept
-    in its stats file (``autopilot_stats.json``), {t_s, id, severity, state, text}; empty without it."""
+    in its stats file (``autopilot_stats.json``), {t_s, id, severity, state, text}, its times taken
+    from the autopilot's clock to the plant's (`autopilot_clock`: in realtime and accelerated runs the
+    autopilot keeps its own clock from its start), so they stand on the time axis of states.csv and
+    the faults' windows; empty without the file."""
     path = pathlib.Path(out_dir) / "autopilot_stats.json"
     try:
         alerts = json.loads(path.read_text()).get("alerts")
     except (OSError, ValueError, AttributeError):
         return []
-    return alerts if isinstance(alerts, list) else []
+    if not isinstance(alerts, list):
+        return []
+    clock = autopilot_clock(pathlib.Path(out_dir))
+    out = []
+    for a in alerts:
+        if isinstance(a, dict) and isinstance(a.get("t_s"), (int, float)):
+            a = {**a, "t_s": round(clock(float(a["t_s"])), 3)}
+        out.append(a)
+    return out
 
 
 def run_figures(mode: str | None, speed: float | None, stats: dict | None, host_steal_ms: float | None) -> dict:
