@@ -47,9 +47,11 @@ guidance and control laws consume (`NavState`), and the two estimators between t
 
 `NavigationEstimator` (`filter = "lowpass"`, the default, for ideal sensors) is the pass-through:
 
-- position: the last fix, carried forward to the tick time with the ground velocity (dead
-  reckoning over one fix interval; over longer while the fixes are gone, when `autopilot.alarms`
-  raises position lost).
+- position: the last fix, carried forward to the tick time with the ground velocity over one fix
+  interval (1.5 times the interval between the last two fixes). Past that the fixes are missing
+  (`autopilot.alarms` raises position lost at its timeout) and the position is dead-reckoned tick by
+  tick: the last ground velocity turned with the heading since that fix, so a ship that turns
+  while its receiver is silent is carried round the turn, not straight on along its old course.
 - ground velocity: from SOG/COG when given, otherwise the backward difference of successive fixes,
   low-passed with time constant `velocity_tau_s` (a fix only counts when its time advances).
 - yaw rate: the rate-of-turn sensor when given, otherwise the backward difference of successive
@@ -319,6 +321,9 @@ class NavigationEstimator:
 
     def reset(self) -> None:
         self._fix = None  # (t, north, east) of the last fix
+        self._fix_interval = None  # between the last two fixes
+        self._fix_psi = None  # the heading when the last fix came
+        self._dr = None  # (t, north, east, fix time) carried forward at the last tick, from that fix
         self._vel = None  # filtered (vn, ve) estimated from fixes
         self._heading = None  # (t, psi) of the last heading
         self._rate = None  # filtered yaw rate estimated from headings
@@ -347,7 +352,9 @@ class NavigationEstimator:
                 self._vel = (low_pass(self._vel[0], vn_raw, dt, self.velocity_tau_s),
                              low_pass(self._vel[1], ve_raw, dt, self.velocity_tau_s))
         if self._fix is None or fix_t > self._fix[0]:
-            self._fix = (fix_t, north, east)
+            if self._fix is not None:
+                self._fix_interval = fix_t - self._fix[0]
+            self._fix, self._fix_psi, self._dr = (fix_t, north, east), psi, None
         if sog is not None and cog is not None:
             vn, ve = velocity_from_sog_cog(sog, cog)
             velocity_measured = True
@@ -367,12 +374,21 @@ class NavigationEstimator:
         else:
             r, yaw_rate_measured = (self._rate if self._rate is not None else 0.0), False
 
-        # carry the fix forward to the tick time: a fix interval normally, longer while the position
-        # is lost (autopilot.alarms says so)
+        # carry the fix forward to the tick time: a fix interval normally; past it the fixes are
+        # missing, and the position is dead-reckoned on the velocity turned with the heading
         age = meas.t - fix_t
-        if age > 0:
+        dr = self._dr
+        if (dr is not None and dr[3] == fix_t and self._fix_psi is not None and meas.t > dr[0]
+                and self._fix_interval is not None and age > 1.5 * self._fix_interval):
+            turn = wrap_pi(psi - self._fix_psi)
+            c, s_ = math.cos(turn), math.sin(turn)
+            dt = meas.t - dr[0]
+            north, east = dr[1] + (c * vn - s_ * ve) * dt, dr[2] + (s_ * vn + c * ve) * dt
+        elif age > 0:
             north += vn * age
             east += ve * age
+        if age > 0 and (dr is None or meas.t > dr[0] or dr[3] != fix_t):
+            self._dr = (float(meas.t), north, east, fix_t)  # dead-reckoned from the fix of fix_t
 
         return NavState(t=float(meas.t), north_m=north, east_m=east, heading_rad=psi, yaw_rate_radps=r,
                         vn_mps=vn, ve_mps=ve, rudder_rad=_finite_or_none(meas.rudder_rad),

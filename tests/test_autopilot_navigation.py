@@ -83,3 +83,30 @@ def test_non_finite_core_fields_are_rejected_by_name(field):
     kw[field] = math.nan
     with pytest.raises(UserError, match=field):
         NavigationEstimator(ORIGIN).update(Measurements(**kw))
+
+
+def test_dead_reckoning_through_a_turn_while_the_fixes_are_missing():
+    """The receiver silent for 20 s while the ship turns at 1 deg/s on a 7 m/s ground speed: the
+    position is carried round the turn on the heading (not straight on along the last course over
+    ground), within a metre of the arc; the fix interval's carry is the straight one as before."""
+    est = NavigationEstimator(ORIGIN)
+    v, rate = 7.0, math.radians(1.0)
+
+    def truth(t):  # a circle from north-bound at the origin, turning to starboard from 10 s
+        if t <= 10.0:
+            return v * t, 0.0, 0.0
+        radius, a = v / rate, rate * (t - 10.0)
+        return v * 10.0 + radius * math.sin(a), radius * (1.0 - math.cos(a)), a
+
+    state = None
+    for k in range(301):
+        t = round(0.1 * k, 6)
+        fix_t = float(min(k // 10, 10))  # 1 Hz fixes, the last at 10 s
+        n, e, psi_fix = truth(fix_t)
+        psi = truth(t)[2]
+        state = est.update(meas_at(t, n, e, psi, fix_t=fix_t, sog_mps=v, cog_rad=psi_fix, yaw_rate_radps=rate))
+        if t == 10.9:  # within the fix interval: the straight carry
+            assert (state.north_m, state.east_m) == pytest.approx((n + v * 0.9, e), abs=1e-6)
+    n, e, _ = truth(30.0)
+    assert math.hypot(state.north_m - n, state.east_m - e) < 1.0
+    assert math.hypot(n - (70.0 + v * 20.0), e) > 20.0  # straight on would be this far off
