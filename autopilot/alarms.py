@@ -52,7 +52,9 @@ Fall-backs:
   while `steering_failure` is active the core holds its rudder order within the rudder's angle at
   the alarm plus `steering_limit_deg`, either side (`Supervisor.steering_hold_rad`; with the feedback
   lost, within the order at the alarm). The alarm is rectified when the gear answers again: the
-  rudder has moved half the limit from where it stood, or stands within half the limit of the order;
+  rudder has moved half the limit from where it stood towards the order (a runaway moving away does
+  not answer), or stands within half the limit of the order; the rated gear is modelled afresh from
+  there;
   the order is free again from then on.
 - plotter lost: a chart plotter has given a leg (`autopilot.plotter`), and its last leg message is
   older than `plotter_timeout_s` (default 5 s; OpenCPN sends its route sentences about once a
@@ -641,10 +643,12 @@ class Supervisor:
             self._gear_model += max(-step, min(step, order - self._gear_model))
         if self.active[STEERING_FAILURE.id]:
             # raised: rectified once the gear answers again (the rudder has moved half the limit from
-            # where it stood, or stands where it is ordered), the order held meanwhile
+            # where it stood towards the order, or stands where it is ordered: a runaway moving away
+            # does not answer), the order held meanwhile
             jam = self._jam_rad if self._jam_rad is not None else rudder
-            if abs(rudder - jam) > 0.5 * limit or abs(order - rudder) <= 0.5 * limit:
+            if abs(order - rudder) < abs(order - jam) - 0.5 * limit or abs(order - rudder) <= 0.5 * limit:
                 self._delays["steering"].hold(t, False, 0.0)
+                self._gear_model = rudder  # it answers: the rated gear is modelled afresh from here
                 self._change(STEERING_FAILURE, False, t, "rudder follows the order again", events)
             return
         cond = abs(order - rudder) > limit and abs(self._gear_model - rudder) > limit

@@ -170,6 +170,25 @@ def test_a_jammed_rudder_raises_steering_failure_within_30_s_and_the_order_is_he
     assert min(orders[:int(t / 0.1)]) < 8 * DEG < 20 * DEG               # not driven on to the full order
 
 
+def test_a_runaway_gear_raises_steering_failure_once_and_the_healthy_gear_after_it_raises_none():
+    """The gear drives to hard-over (35 deg) from 5 s to 20 s against an order of -10 deg: one alarm,
+    not rectified while the rudder runs away from where it stood (19 deg at the alarm), rectified once
+    the healthy gear has slewed back 2.5 deg past that (about 28 s), and no new alarm as it slews on
+    (the rated gear is modelled afresh from where the rudder stood when it answered)."""
+    sup = Supervisor(limits=AlertLimits(steering_limit_deg=5.0, steering_delay_s=5.0, **QUIET),
+                     rudder_rate_radps=2.32 * DEG)
+    rudder, ev = 0.0, []
+    for k in range(600):
+        t = round(0.1 * k, 6)
+        order = sup.limit_rudder(-10.0 * DEG)
+        ev += sup.monitor(facts(t, rudder_order_rad=order, rudder_rad=rudder))
+        target = 35.0 * DEG if 5.0 <= t < 20.0 else order
+        rudder += max(-2.32 * DEG * 0.1, min(2.32 * DEG * 0.1, target - rudder))
+    states = changes(ev, "steering_failure")
+    assert [s for _t, s in states] == [ACTIVE_UNACKNOWLEDGED, RECTIFIED_UNACKNOWLEDGED], states
+    assert states[0][0] < 20.0 and 27.0 < states[1][0] < 29.0
+
+
 def test_a_halved_gear_rate_on_a_large_order_is_a_failure_and_lost_feedback_too():
     sup = Supervisor(limits=AlertLimits(steering_limit_deg=5.0, steering_delay_s=5.0, **QUIET),
                      rudder_rate_radps=2.32 * DEG)

@@ -5,6 +5,7 @@ order on the bus and exit status 0."""
 
 
 import json
+import math
 import os
 import re
 import signal
@@ -239,14 +240,19 @@ def test_autopilot_alerts_when_the_position_is_lost_steers_on_dead_reckoning_and
                              "--gcs", f"udpout:127.0.0.1:{ports[1]}", "--position-timeout-ms", "400",
                              "--stats", str(stats_path)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    lat0, lon0 = scenario.origin.lat_deg, scenario.origin.lon_deg
+    from hil.wire.geodesy import to_geodetic
+
     rudder = []
+    start = time.monotonic()
 
     def feed(seconds, with_position):
-        # 10 Hz, the heading 20 deg off the route's course so the rudder works; rudder orders collected
+        # 10 Hz, the heading 20 deg off the route's course so the rudder works; rudder orders collected;
+        # the fixes move as their COG/SOG say (a receiver repeating one position at 7 m/s is a frozen one)
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            sent = ({"lat": lat0, "lon": lon0}, {"cog": 0.8, "sog": 7.0}) if with_position else ()
+            run = 7.0 * (time.monotonic() - start)
+            lat, lon = to_geodetic(run * math.cos(0.8), run * math.sin(0.8), scenario.origin)
+            sent = ({"lat": lat, "lon": lon}, {"cog": 0.8, "sog": 7.0}) if with_position else ()
             for values in sent + ({"yaw_rate": 0.0}, {"heading": 0.8}):
                 for frame in profile.encode(values, PLANT_SOURCE[next(iter(values))]):  # from its device
                     bus.send(frame)
