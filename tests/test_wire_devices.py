@@ -123,3 +123,30 @@ def test_the_profile_leaves_network_management_alone():
         decoded = profile.decode(frame)
         assert decoded is None or decoded == {}
     assert AUTOPILOT_DEVICE.claimer().product.model_id == "shiphil track pilot"
+
+
+@pytest.mark.skipif(__import__("shutil").which("analyzerjs") is None, reason="canboatjs analyzerjs not installed")
+def test_canboat_decodes_every_device_s_product_information_and_heartbeat():
+    """CANboat's analyzer (canboatjs `analyzerjs`) reads each plant device's 126996 (a fast packet)
+    and 126993 as the bench means them."""
+    import json
+    import subprocess
+
+    lines = []
+    for device in PLANT_DEVICES:
+        claimer = device.claimer()
+        frames = n2k.product_information_frames(claimer.product, device.address, 0) + [n2k.heartbeat_frame(device.address, 3)]
+        lines += [f"({1.0 + 0.001 * len(lines):.6f}) can0 {m.arbitration_id:08X}#{bytes(m.data).hex().upper()}"
+                  for m in frames]
+    out = subprocess.run(["analyzerjs"], input="\n".join(lines) + "\n", capture_output=True, text=True,
+                         timeout=60).stdout
+    decoded = {(d["pgn"], d["src"]): d["fields"] for d in map(json.loads, out.splitlines()) if d.get("pgn")}
+    for device in PLANT_DEVICES:
+        info, beat = decoded[(126996, device.address)], decoded[(126993, device.address)]
+        product = device.claimer().product
+        assert (info["Model ID"], info["Software Version Code"], info["Model Version"], info["Model Serial Code"],
+                info["NMEA 2000 Version"], info["Load Equivalency"]) == (
+            product.model_id, product.software_version, product.model_version, product.serial_code,
+            pytest.approx(product.nmea2000_version), product.load_equivalency)
+        assert (beat["Data transmit offset"], beat["Sequence Counter"], beat["Equipment Status"]) == (
+            "00:01:00", 3, "Operational")
