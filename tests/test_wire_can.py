@@ -444,6 +444,16 @@ def test_a_saturated_rudder_order_never_decodes_beyond_the_limit(profile):
     assert profile.decode(below)["rudder_order"] == pytest.approx(0.3, abs=1e-9)  # nearest, off the limit
 
 
+def test_as_received_with_a_limit_is_what_the_limited_frame_decodes_to(profile):
+    # the in-process loop's view of an order (hil.bench.closed_loop.WireResolution) must be the wire's,
+    # hard-over included: the code one step inside the limit, not the nearest one beyond it
+    limit = math.radians(35.0)
+    assert profile.as_received("rudder_order", limit) == pytest.approx(0.6109, abs=1e-12)  # no limit: nearest
+    for order in (limit, -limit, 1.2 * limit, -7.0, 0.3, -0.61085, 1e-6, 0.0):
+        [f] = profile.encode({"rudder_order": order}, 0x20, limits={"rudder_order": limit})
+        assert profile.as_received("rudder_order", order, limit) == profile.decode(f)["rudder_order"]
+
+
 @pytest.mark.parametrize("order,direction", [(0.0, 0), (1e-6, 0), (-4.9e-5, 0), (1e-4, 1), (-1e-4, 2), (0.3, 1)])
 def test_direction_order_follows_the_angle_order_as_encoded(profile, order, direction):
     # an order that encodes as Angle Order 0 says "no direction order", never "move to port/starboard"

@@ -36,6 +36,8 @@ import pathlib
 import time
 from dataclasses import dataclass
 
+import numpy as np
+
 from hil.wire.angles import wrap_2pi
 from hil.wire.errors import ConfigError, UserError
 from hil.bench.metrics import compute_metrics
@@ -116,16 +118,20 @@ def bench_sources(sensors: dict | None = None):
 class WireResolution:
     """What the default wire does to a value: `semantic` (a `hil.wire.codecs.can` semantic signal)
     rounded as the scenario's CAN profile carries it; a value the profile does not carry passes
-    unchanged (over the wire it goes by MAVLink, as shaft speed by RAW_RPM)."""
+    unchanged (over the wire it goes by MAVLink, as shaft speed by RAW_RPM). `limits` (semantic ->
+    magnitude) are the sender's encoding limits: the autopilot encodes its rudder order within the
+    rudder limit, so a hard-over order arrives one code inside it (34.996 deg for 35 deg), not
+    rounded past it (35.002 deg, which the gear would clamp to 35)."""
 
-    def __init__(self, profile):
+    def __init__(self, profile, limits: dict | None = None):
         self.profile = profile
         self.carried = frozenset(profile.signal_maps)
+        self.limits = dict(limits or {})
 
     def __call__(self, semantic: str, value):
         if value is None or semantic not in self.carried:
             return value
-        return self.profile.as_received(semantic, value)
+        return self.profile.as_received(semantic, value, self.limits.get(semantic))
 
 
 class SensorInputs:
@@ -212,9 +218,11 @@ def run_in_process(scenario: Scenario) -> RunResult:
     from plant_emulator.scenario_plant import (Geodetic, faults_of, helm_rudder, sensor_suite_of, sensor_truth,
                                               simulator_of, state_row, waves_of)
 
-    wire = WireResolution(CanProfile.load(can_profile_of(scenario, wire_config(scenario.wire, scenario.path))))
     ship = load_scenario_ship(scenario)
     config = autopilot_config_from_scenario(scenario, ship)
+    # the rudder order within the rudder limit, as the autopilot process encodes it (autopilot.service)
+    wire = WireResolution(CanProfile.load(can_profile_of(scenario, wire_config(scenario.wire, scenario.path))),
+                          limits={"rudder_order": config.rudder_limit_rad})
     faults = faults_of(scenario)  # [[faults]]: one set, in the gear and the sensors, as in the emulator
     sim = simulator_of(scenario, ship, faults=faults)
     waves = waves_of(scenario, ship)  # the wave-frequency motion the sensors see in a seaway (None: calm)
@@ -246,7 +254,8 @@ def run_in_process(scenario: Scenario) -> RunResult:
                     rpm_order = wire("rpm_order", sp.rpm_order)
                 else:  # no order (standby): the helm holds the rudder, the engine as it was
                     rudder_order = helm_rudder(scenario, state.t)
-                xte_m, wp_index, reached = sp.xte_m, sp.wp_index, sp.reached
+                # the XTE as the plant records it: NAV_CONTROLLER_OUTPUT's float32
+                xte_m, wp_index, reached = float(np.float32(sp.xte_m)), sp.wp_index, sp.reached
             rows.append(state_row(state, geodetic(state.north, state.east), rudder_order, rpm_order, xte_m, wp_index,
                                   waves))
             if reached or state.t >= scenario.duration_s - 1e-9:

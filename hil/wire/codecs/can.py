@@ -543,17 +543,36 @@ class CanProfile:
         b = ((f.raw_max * f.scale + f.offset) - smap.offset) / smap.gain
         return (min(a, b), max(a, b))
 
-    def as_received(self, semantic: str, value: float) -> float:
+    def as_received(self, semantic: str, value: float, limit: float | None = None) -> float:
         """`value` as a receiver of this profile's frames decodes it: through the first DBC field of
         `semantic` (rounded to its resolution, clamped to its valid range, angles wrapped), without
-        building a frame. The in-process loop gives the autopilot and the plant what the wire would."""
+        building a frame; `limit` as `encode`'s `limits` for that name (the code toward zero where the
+        nearest would decode beyond it). The in-process loop gives the autopilot and the plant what the
+        wire would."""
         found = self._received.get(semantic)
         if found is None:
             smap = self.signal_maps[semantic][0]
             found = self._received[semantic] = (smap, self._specs[smap.message].fields[smap.signal])
         smap, f = found
-        raw = self._to_raw(f, smap.gain * _wrap(float(value), smap.wrap) + smap.offset, wrap=smap.wrap)
-        return self._from_raw(f, smap, raw)
+        return self._from_raw(f, smap, self._code_of(smap, f, float(value), limit)[0])
+
+    def _code_of(self, smap: SignalMap, f: _Field, value: float, limit: float | None) -> tuple[int, float]:
+        """The raw code `value` (in `smap`'s unit) is sent as, and the value a receiver decodes from
+        it: wrapped, clamped to +-`limit` (None: none), rounded to the nearest code, and where that
+        code would decode beyond the limit the code next to it toward zero (see `encode`)."""
+        wrap = smap.wrap
+        if wrap is not None:
+            value = _wrap(value, wrap)
+        if limit is not None:
+            value = min(max(value, -abs(limit)), abs(limit))
+        gain, offset = smap.gain, smap.offset
+        code = self._to_raw(f, gain * value + offset, wrap=wrap)
+        decoded = ((code * f.scale + f.offset) - offset) / gain
+        if limit is not None and abs(decoded) > abs(limit):
+            # one code toward zero: the nearest was at most half a step beyond the limit
+            code -= 1 if (decoded > 0) == (f.scale / gain > 0) else -1
+            decoded = ((code * f.scale + f.offset) - offset) / gain
+        return code, decoded
 
     # ------------------------------------------------------------------------------------- encode
     def encode(self, signal_values: Mapping[str, float | None], source_address: int,
@@ -632,24 +651,12 @@ class CanProfile:
             self.stats["clamped"] += spec.constant_clamps
         codes: dict[str, int] = {}  # derived and mapped codes over the layout's defaults
         sent: dict[str, float] = {}  # semantic -> the value as the receiver will decode it
-        to_raw = self._to_raw
+        to_raw, code_of = self._to_raw, self._code_of
         for smap, f in spec.map_fields:
             value = values.get(smap.semantic)
             if value is None:
                 continue  # not given, or not available: stays not available
-            wrap = smap.wrap
-            if wrap is not None:
-                value = _wrap(value, wrap)
-            limit = limits.get(smap.semantic) if limits else None
-            if limit is not None:
-                value = min(max(value, -abs(limit)), abs(limit))
-            gain, offset = smap.gain, smap.offset
-            code = to_raw(f, gain * value + offset, wrap=wrap)
-            decoded = ((code * f.scale + f.offset) - offset) / gain
-            if limit is not None and abs(decoded) > abs(limit):
-                # one code toward zero: the nearest was at most half a step beyond the limit
-                code -= 1 if (decoded > 0) == (f.scale / gain > 0) else -1
-                decoded = ((code * f.scale + f.offset) - offset) / gain
+            code, decoded = code_of(smap, f, value, limits.get(smap.semantic) if limits else None)
             codes[smap.signal] = code
             sent.setdefault(smap.semantic, decoded)
         if spec.derived or fields:
