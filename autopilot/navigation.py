@@ -423,6 +423,7 @@ class NavigationConfig:
     nomoto_k_per_s: float = 0.0  # the ship's Nomoto gain K (r = K delta in a steady turn); 0: no rudder model
     nomoto_t_s: float = 0.0  # ... and time constant T (both from a turning test); 0: no rudder model
     rudder_offset_noise_deg: float = 0.01  # with the rudder model: random walk of the rudder offset b, deg per sqrt(s)
+    yaw_model_uncertainty: float = 0.0  # with the rudder model: yaw acceleration noise + this multiple of the model's own (0: off)
     position_smoothing_s: float = 3.0  # a fix's correction spread over this (only with a declared position noise)
     gate_probability: float = 0.9999  # chi-square gate on a fix's innovation (2 dof)
     gate_alert_s: float = 5.0  # rejections persisting this long raise an alert
@@ -584,19 +585,26 @@ class NavigationFilter:
         g[2:4, :] = np.eye(2) * dt
         q = np.zeros((self.dim, self.dim))
         q[0:4, 0:4] = g @ np.diag([sa_along ** 2, sa_across ** 2]) @ g.T
-        q[_PSI:_R + 1, _PSI:_R + 1] = self._yaw_noise(dt) * math.radians(c.yaw_accel_noise_degps2) ** 2
+        sigma_yaw = math.radians(c.yaw_accel_noise_degps2)
         u = None
         if self._nomoto:
             # Nomoto's first-order yaw model: r' = (K (delta + b) - r) / T, b a slowly varying rudder
             # offset (a steady yaw moment: wind, current, trim); the rudder's turn is predicted, not
             # left to the random walk, so a wave filter does not take it for waves
             k, tn = c.nomoto_k_per_s, c.nomoto_t_s
+            if c.yaw_model_uncertainty > 0:
+                delta = rudder_rad if rudder_rad is not None else 0.0
+                # the linear model over-predicts a hard-over turn (K falls with the rudder angle): its
+                # yaw acceleration is uncertain in proportion to itself, so the error goes to r, not
+                # to the wave states
+                sigma_yaw += c.yaw_model_uncertainty * abs(k * (delta + float(x[self._b])) - r) / tn
             f[_R, _R] = 1.0 - dt / tn
             f[_R, self._b] = k * dt / tn
             q[self._b, self._b] = math.radians(c.rudder_offset_noise_deg) ** 2 * dt
             if rudder_rad is not None:
                 u = np.zeros(self.dim)
                 u[_R] = k * dt / tn * rudder_rad
+        q[_PSI:_R + 1, _PSI:_R + 1] = self._yaw_noise(dt) * sigma_yaw ** 2
         if c.wave_filter:
             fw, qw = self._wave_block(dt)
             f[_PSIW:_RW + 1, _PSIW:_RW + 1] = fw
