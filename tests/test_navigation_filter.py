@@ -205,3 +205,45 @@ def test_lowpass_fallback_and_kinds():
 def test_navigation_table_errors_name_the_field(table, field):
     with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
         navigation_from_table(table, "autopilot.toml")
+
+
+def hard_over_errors(yaw_model_uncertainty, seed=3):
+    """The wave filter with the rudder model through a hard-over turn (35 deg for 60 s, -35 deg for
+    40 s, then midships) of a ship that turns at 60 % of what the linear model says (as the plant's
+    hull does at 35 deg), calm water, typical sensors: the largest wave-state heading and the largest
+    low-frequency heading error (deg) after the first 5 s."""
+    import dataclasses
+
+    k_model, t_model = 0.09, 110.0
+    cfg = dataclasses.replace(TYPICAL, wave_filter=True, nomoto_k_per_s=k_model, nomoto_t_s=t_model,
+                              yaw_model_uncertainty=yaw_model_uncertainty)
+    f = NavigationFilter(ORIGIN, cfg)
+    rng = np.random.default_rng(seed)
+    n = e = 0.0
+    psi, r = CHI, 0.0
+    worst_wave = worst_psi = 0.0
+    fix = None
+    for k in range(2001):
+        t = 0.1 * k
+        delta = math.radians(35.0) if t < 60 else (math.radians(-35.0) if t < 100 else 0.0)
+        if k % 10 == 0:
+            fix = (t, *to_geodetic(n + rng.normal(0, 1.5), e + rng.normal(0, 1.5), ORIGIN))
+        s = f.update(Measurements(t=t, lat_deg=fix[1], lon_deg=fix[2],
+                                  heading_rad=(psi + rng.normal(0, math.radians(0.1))) % (2 * math.pi),
+                                  yaw_rate_radps=r + rng.normal(0, math.radians(0.01)), rudder_rad=delta, fix_t=fix[0]))
+        if t > 5:
+            worst_wave = max(worst_wave, abs(s.heading_wave_rad))
+            worst_psi = max(worst_psi, abs(math.remainder(s.heading_rad - psi, 2 * math.pi)))
+        r += 0.1 * (0.6 * k_model * delta - r) / t_model
+        psi += 0.1 * r
+        n, e = n + 0.1 * U * math.cos(psi), e + 0.1 * U * math.sin(psi)
+    return math.degrees(worst_wave), math.degrees(worst_psi)
+
+
+def test_a_hard_over_turn_is_not_taken_for_waves_with_the_model_uncertainty():
+    # without it the model's over-predicted turn goes to the wave states (the seaway row's weaving)
+    wave, psi = hard_over_errors(0.0)
+    assert wave > 1.5 and psi > 1.5
+    # with the yaw acceleration uncertain by 3x the model's own, it goes to the yaw rate
+    wave, psi = hard_over_errors(3.0)
+    assert wave < 0.3 and psi < 0.3
