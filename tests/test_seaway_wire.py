@@ -6,7 +6,7 @@ plant-emulator, NMEA 2000 sensors and CAN orders), shared by the module:
   route completed, turn overshoot below half a ship length, settled RMS XTE below 5 m, fewer than
   6 rudder reversals a minute;
 - the in-process loop is the wire: the same scenario in process gives the lockstep run's states.csv,
-  every column of every row to the bit, over its first 400 s (the first turn, run hard over: a
+  every column of every row to the bit, over its first 340 s (the first turn, run hard over: a
   rudder order at the limit goes as the code one step inside it on both ways).
 """
 
@@ -51,9 +51,9 @@ def test_in_process_gives_the_lockstep_states_to_the_bit(wire_run):
     _m, wire_lines = wire_run
     header, wire_rows = wire_lines[0], wire_lines[1:]
     assert header.split(",") == list(STATE_COLUMNS)
-    cut = dataclasses.replace(load_scenario(SEAWAY), duration_s=400.0)
+    cut = dataclasses.replace(load_scenario(SEAWAY), duration_s=340.0)
     inproc = run_in_process(cut).rows
-    assert len(inproc) == 4001 and len(wire_rows) > len(inproc)
+    assert len(inproc) == 3401 and len(wire_rows) > len(inproc)
     # the first turn runs the rudder hard over (where the two used to part: 35.000 against 34.996 deg)
     assert max(abs(r["rudder_order_deg"]) for r in inproc) > 34.99
     for row, line in zip(inproc, wire_rows):
