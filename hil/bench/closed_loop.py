@@ -105,7 +105,7 @@ def bench_sources(sensors: dict | None = None):
     docs/field.md): the gyro's heading and rate, the GNSS receiver's position, the steering gear's
     rudder angle, the engine controller's shaft speed; with a magnetic compass in the scenario's
     `sensors` (``[sensors.compass]``), the compass as the heading monitor's second source."""
-    from hil.wire.node import COMPASS_ADDRESS, ENGINE_ADDRESS, GNSS_ADDRESS, GYRO_ADDRESS, PLANT_ADDRESS
+    from hil.wire.addresses import COMPASS_ADDRESS, ENGINE_ADDRESS, GNSS_ADDRESS, GYRO_ADDRESS, PLANT_ADDRESS
 
     from autopilot.sources import source_policy_from_table
 

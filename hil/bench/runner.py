@@ -8,14 +8,14 @@ separate OS processes, wire their MAVLink port and CAN bus, supervise them, coll
 2. pre-flight the wire: the MAVLink UDP port (a free loopback port, or the configured one, which must
    be free), the CAN bus spec (opened once with `hil.wire.bus.open_bus` and closed) and the CAN
    profile, so "port in use", "bus cannot be opened" and a bad profile are clear errors, not a
-   child's traceback (the profile while the programs start: a bad one stops them);
+   child's traceback (the bus and the profile while the programs start: a failure stops them);
 3. write the autopilot's own configuration file (`autopilot.toml`, the form field integration uses)
    and the run manifest `run.json`;
 4. start both programs at once (each imports its modules and opens its bus and MAVLink link on
    its own core: the plant prints LISTENING, the autopilot READY; the plant begins at the
    autopilot's HEARTBEAT, which the autopilot sends as soon as it hears the plant's devices claim
    their addresses, and prints RUNNING, then DONE at the end), and, while they start, check the
-   CAN profile (step 2) and write the manifest;
+   bus and the CAN profile (step 2) and write the manifest;
 5. supervise: every wait has a time-out; a child that exits early is named with the tail of its
    stderr and the other is stopped (SIGTERM, then SIGKILL); progress is shown on a terminal;
 6. stop the autopilot with SIGTERM (it sends its final midships order, says "run finished" and exits
@@ -494,7 +494,7 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
     stage = (lambda name: timings.__setitem__(name, time.monotonic() - t_call)) if timings is not None \
         else (lambda name: None)
     from hil.bench.closed_loop import autopilot_config_from_scenario, load_scenario_ship, run_metrics
-    from hil.wire.node import AUTOPILOT_ADDRESS, ENGINE_ADDRESS, PLANT_ADDRESS, plant_device_addresses
+    from hil.wire.addresses import AUTOPILOT_ADDRESS, ENGINE_ADDRESS, PLANT_ADDRESS
     from hil.wire.records import read_states_csv, write_faults_csv, write_metrics_json
     from hil.bench.report import build_report, write_manifest
 
@@ -527,7 +527,6 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
     bus = wire.bus
     if bus == "udp_multicast":
         bus = f"udp_multicast:{free_udp6_port()}"  # a private bus per run: parallel runs never cross-talk
-    preflight_bus(bus)
     profile = can_profile_of(scenario, wire)
 
     out = pathlib.Path(out_dir)
@@ -539,7 +538,7 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
                        "speed": speed if mode != "lockstep" else None, "scenario_path": str(scenario_path),
                        "control_period_s": scenario.control_period_s, "dt_s": scenario.dt_s,
                        "origin_lat_deg": scenario.origin.lat_deg, "origin_lon_deg": scenario.origin.lon_deg,
-                       "plant_address": PLANT_ADDRESS, "plant_addresses": plant_device_addresses(),
+                       "plant_address": PLANT_ADDRESS,
                        "autopilot_address": AUTOPILOT_ADDRESS,
                        "engine_address": ENGINE_ADDRESS,
                        "can_profile": profile, "controller": scenario.controller,
@@ -580,10 +579,15 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
         # until the plant answers, the plant waits for it)
         plant.start()
         autopilot.start()
-        # meanwhile, here: the pre-flight of the profile (a failure stops both programs) and the manifest
+        # meanwhile, here (python-can and the codecs are imported only now, off the path to the
+        # programs' start): the pre-flight of the bus and the profile (a failure stops both
+        # programs) and the manifest
+        preflight_bus(bus)
         from hil.wire.codecs.can import CanProfile
+        from hil.wire.node import plant_device_addresses
 
         CanProfile.load(profile)  # a bad profile fails here, naming its file and field
+        info.extra["plant_addresses"] = plant_device_addresses()
         write_manifest(out, info)
         plant.wait_line("LISTENING", START_TIMEOUT_S, others=(autopilot,))
         stage("plant_listening")

@@ -49,17 +49,15 @@ from hil.wire.codecs.can import CanProfile, DecodedFrame
 from hil.wire.errors import UserError
 from hil.wire.links import open_mavlink
 from hil.wire.process import PhaseTimer, StopRequested
+from hil.wire.addresses import (AUTOPILOT_ADDRESS, COMPASS_ADDRESS, ENGINE_ADDRESS,  # noqa: F401 (this
+                                GNSS_ADDRESS, GYRO_ADDRESS, PLANT_ADDRESS)         # module's names too)
 
 # ---------------------------------------------------------------------------------- identities
 # The plant is the devices of a real bus, one NMEA 2000 / J1939 node each, with its own NAME, address
 # and address claim (`PLANT_DEVICES`, docs/protocol.md "Device map"); they share the plant's one bus.
-PLANT_ADDRESS = 0x10       # the plant's own device: the steering gear (rudder angle feedback, 127245)
-GYRO_ADDRESS = 0x12        # the heading sensor (gyro): 127250 true heading, 127251 rate of turn
-COMPASS_ADDRESS = 0x13     # the optional magnetic compass: 127250 magnetic, with deviation and variation
-GNSS_ADDRESS = 0x14        # the GNSS receiver: 129025 position, 129026 COG & SOG
-AUTOPILOT_ADDRESS = 0x20   # the autopilot's address (the plant accepts orders from it only)
-ENGINE_ADDRESS = 0x00      # the plant's J1939 engine controller (J1939's preferred address of engine #1),
-#                            where the autopilot's TSC1 speed orders go; it answers with EEC1 and 127488
+# The source addresses (PLANT_ADDRESS 0x10 the steering gear, GYRO_ADDRESS 0x12, COMPASS_ADDRESS 0x13,
+# GNSS_ADDRESS 0x14, AUTOPILOT_ADDRESS 0x20, ENGINE_ADDRESS 0x00) are `hil.wire.addresses`', imported
+# above: importable without the codecs, for `hil run` before its programs start.
 MAV_SYSTEM = 1             # both programs are components of one vehicle
 AUTOPILOT_COMPONENT = mav.mavlink2.MAV_COMP_ID_AUTOPILOT1
 PLANT_COMPONENT = 220      # the simulator side (pymavlink names 220 MAV_COMP_ID_GPS); configurable everywhere

@@ -416,7 +416,7 @@ class CanProfile:
                 raise ConfigError(source, f"dbc[{i}]", f"DBC file {entry!r} not found (looked in "
                                                        f"{', '.join(str(c.parent) for c in candidates)})")
             try:
-                databases.append(cantools.database.load_file(str(found)))
+                databases.append(n2k.load_dbc(found))
             except Exception as exc:
                 raise ConfigError(found, None, f"not a valid DBC file ({exc})") from exc
             dbc_paths.append(found)

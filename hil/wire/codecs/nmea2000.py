@@ -55,9 +55,22 @@ ADDRESS_CLAIM_SETTLE_S = 0.25
 _DBC_PATH = Path(__file__).resolve().parent.parent / "dbc" / "nmea2000_shiphil.dbc"
 
 
-@functools.lru_cache(maxsize=1)
+def load_dbc(path) -> "cantools.database.Database":
+    """The cantools database of the DBC file at `path`, parsed once per process and file version (the
+    profile's layouts and this module's network messages read the same file: one parse, not two, at
+    each program's start). Treat it as read-only: it is shared."""
+    path = Path(path).resolve()
+    st = path.stat()
+    return _load_dbc(str(path), st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=16)
+def _load_dbc(path: str, _mtime_ns: int, _size: int):
+    return cantools.database.load_file(path)
+
+
 def _network_db():
-    return cantools.database.load_file(str(_DBC_PATH))
+    return load_dbc(_DBC_PATH)
 
 
 # --------------------------------------------------------------------------------------- identifiers
