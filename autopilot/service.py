@@ -63,7 +63,8 @@ Start-up: the address claim, then an ISO Request for the claims of the devices a
 until the first heading comes in, a HEARTBEAT every 0.25 s of wall time (then once per simulated
 second, as above), and one at once whenever a new device claims its address on the bus (a plant
 starting), so a plant-emulator or ground station started after the autopilot finds it at once: the
-programs may be started in either order, or together (as `hil run` does).
+programs may be started in either order (`hil run` starts the autopilot as soon as the plant has
+opened its bus, so the two start-ups overlap).
 
 Chart plotter (``--nmea0183 URL``, and NMEA 2000 on the bus): the plotter's leg (`autopilot.plotter`)
 is read at the start of every tick, NMEA 0183 lines from the socket (`autopilot.plotter_link`) and

@@ -106,10 +106,6 @@ def device_address_arg(text: str) -> tuple[str, int]:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    from hil.wire.scenario import load_scenario
-    from hil.wire.node import AUTOPILOT_ADDRESS, ENGINE_ADDRESS, PLANT_ADDRESS
-    from plant_emulator.emulator import EmulatorOptions, PlantEmulator
-
     if not (args.speed > 0):
         print("plant-emulator: error: --speed must be positive", file=sys.stderr)
         return 2
@@ -126,30 +122,38 @@ def main(argv=None) -> int:
         print("plant-emulator: error: --checkpoint and --resume need --mode realtime or accelerated (a lockstep "
               "run cannot lose its plant: the autopilot answers each of its ticks)", file=sys.stderr)
         return 2
-    from hil.wire.links import read_signing_key
-
-    try:
-        signing_key = None if args.signing_key is None else read_signing_key(args.signing_key, "plant-emulator")
-    except UserError as exc:
-        print(f"plant-emulator: error: {exc}", file=sys.stderr)
-        return 2
-    options = EmulatorOptions(
-        mode=args.mode, speed=args.speed, mavlink_url=args.mavlink, bus=args.bus, can_profile=args.can_profile,
-        out_dir=args.out, orders=args.orders, source=args.source, lockstep_timeout_s=args.lockstep_timeout,
-        peer_timeout_s=args.peer_timeout, progress_every_s=args.progress_every,
-        plant_address=PLANT_ADDRESS if args.address is None else args.address,
-        autopilot_address=AUTOPILOT_ADDRESS if args.autopilot_address is None else args.autopilot_address,
-        engine_address=ENGINE_ADDRESS if args.engine_address is None else args.engine_address,
-        device_addresses=dict(args.device_address),
-        can_rates=dict(args.can_rate),
-        profile_costs=args.profile_costs, fault_crash_at_s=args.fault_crash_at,
-        spin_polls=args.spin_polls, rehearse_s=rehearsal_lead(args), wait_peer=not args.no_wait_peer, checkpoint=args.checkpoint or args.resume, resume=args.resume, signing_key=signing_key,
-        **ms_option("rt_spin_s", args.rt_spin_ms))
-    cpu_limit = apply_realtime_tuning("plant-emulator", args)
-    emulator = None
+    emulator = bus = cpu_limit = None
     signal.signal(signal.SIGTERM, _on_signal)
     signal.signal(signal.SIGINT, _on_signal)
     try:
+        # the bus first, before the plant's own imports: from LISTENING on, whatever an autopilot sends
+        # reaches us (its claim, its ISO Request), so `hil run` may start it now, and the start-up
+        # frames of can.log are the same run after run
+        from hil.wire.bus import open_bus
+
+        bus = open_bus(args.bus)
+        print("LISTENING", flush=True)
+        from hil.wire.links import read_signing_key
+        from hil.wire.node import AUTOPILOT_ADDRESS, ENGINE_ADDRESS, PLANT_ADDRESS
+        from hil.wire.scenario import load_scenario
+        from plant_emulator.emulator import EmulatorOptions, PlantEmulator
+
+        signing_key = None if args.signing_key is None else read_signing_key(args.signing_key, "plant-emulator")
+        options = EmulatorOptions(
+            mode=args.mode, speed=args.speed, mavlink_url=args.mavlink, bus=args.bus, open_bus=bus,
+            can_profile=args.can_profile, out_dir=args.out, orders=args.orders, source=args.source,
+            lockstep_timeout_s=args.lockstep_timeout, peer_timeout_s=args.peer_timeout,
+            progress_every_s=args.progress_every,
+            plant_address=PLANT_ADDRESS if args.address is None else args.address,
+            autopilot_address=AUTOPILOT_ADDRESS if args.autopilot_address is None else args.autopilot_address,
+            engine_address=ENGINE_ADDRESS if args.engine_address is None else args.engine_address,
+            device_addresses=dict(args.device_address),
+            can_rates=dict(args.can_rate),
+            profile_costs=args.profile_costs, fault_crash_at_s=args.fault_crash_at,
+            spin_polls=args.spin_polls, rehearse_s=rehearsal_lead(args), wait_peer=not args.no_wait_peer,
+            checkpoint=args.checkpoint or args.resume, resume=args.resume, signing_key=signing_key,
+            **ms_option("rt_spin_s", args.rt_spin_ms))
+        cpu_limit = apply_realtime_tuning("plant-emulator", args)
         scenario = load_scenario(args.scenario)
         if args.duration is not None:
             scenario = dataclasses.replace(scenario, duration_s=args.duration)
@@ -172,6 +176,8 @@ def main(argv=None) -> int:
     finally:
         if emulator is not None and hasattr(emulator, "bus"):
             emulator.close()
+        elif bus is not None:  # stopped before its node took the bus over
+            bus.shutdown()
         if cpu_limit is not None:
             cpu_limit.release()
 

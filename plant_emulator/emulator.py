@@ -80,7 +80,10 @@ come unsigned: orders unsigned, wrongly signed or replayed are refused and count
 (``signing_refused`` and by reason). The signatures' timestamps are the wall clock's; nothing the
 plant computes reads them, so lockstep results stay as they are.
 
-Stdout lines for the bench: ``LISTENING``, ``RUNNING``, ``PROGRESS <t> <duration> <wp>``, ``DONE``.
+Stdout lines for the bench: ``LISTENING`` (the bus is open, first thing after the flags are read:
+every frame sent to it from then on reaches the plant, so an autopilot started now finds its claim
+and ISO Request answered, and the plant's can.log holds the same start-up frames run after run),
+``RUNNING``, ``PROGRESS <t> <duration> <wp>``, ``DONE``.
 """
 
 from __future__ import annotations
@@ -171,6 +174,7 @@ class EmulatorOptions:
     speed: float = 1.0
     mavlink_url: str = "udpin:127.0.0.1:14560"
     bus: str = "udp_multicast"
+    open_bus: object | None = None  # the bus of `bus`, opened already (the plant's main opens it first)
     can_profile: str = "default"
     out_dir: str = "out/plant"
     orders: str = "can"
@@ -265,7 +269,7 @@ class PlantEmulator:
         by_key = {d.key: d for d in PLANT_DEVICES}
         self.devices = {key: by_key[key].claimer(self.addresses[key]) for key in self.device_keys}
         key = self.opt.signing_key
-        node = WireNode.open("plant-emulator", bus=self.opt.bus, mavlink_url=self.opt.mavlink_url,
+        node = WireNode.open("plant-emulator", bus=self.opt.open_bus or self.opt.bus, mavlink_url=self.opt.mavlink_url,
                              signing=None if key is None else {"signing_key": key, "allow_unsigned": UNSIGNED_ALLOWED},
                              component=PLANT_COMPONENT, can_profile=self.opt.can_profile,
                              devices=list(self.devices.values()),
@@ -286,7 +290,6 @@ class PlantEmulator:
                 append_states_csv(self._states_file, [], header=True)
         kernel_receive_wall(self.mav.conn.port)  # turns the kernel's receive stamps on
         node.start()
-        node.request_claims()  # an autopilot that started first claimed before we listened
 
     def close(self) -> None:
         self.node.close(*(log.close for log in (getattr(self, "can_log", None), getattr(self, "tlog", None),
@@ -574,7 +577,6 @@ class PlantEmulator:
     def run(self) -> int:
         opt, clock, sim = self.opt, self.clock, self.sim
         duration = self.scenario.duration_s
-        print("LISTENING", flush=True)
         if opt.resume:
             from hil.wire.clock import PacedClock
 

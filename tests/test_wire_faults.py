@@ -162,10 +162,10 @@ def test_wire_faults_act_over_the_wire_in_lockstep(tmp_path):
     share = injected["can_loss"] / (plant["can_sent"] + injected["can_loss"])
     assert 0.05 < share < 0.11
     # what the autopilot saw: every frame that went on the wire, the wrong lengths rejected; besides
-    # the plant's bursts (can_sent) only the claims and ISO requests its devices sent on their own
-    # (at start, and as answers to the autopilot's request: how many depends on who started first)
+    # the plant's bursts (can_sent) only the claims its devices sent on their own: the answers to the
+    # autopilot's ISO Request, and their claims at start if the autopilot was listening by then
     assert pilot["can_received"] == plant["can_sent"] + pilot["claims_and_requests_received"]
-    assert 4 <= pilot["claims_and_requests_received"] <= 9
+    assert 4 <= pilot["claims_and_requests_received"] <= 8
     # (a short frame holding every mapped field is still decoded: docs/faults.md, short_frame_padded)
     stats = pilot["can_stats"]
     assert stats.get("wrong_dlc", 0) > 0

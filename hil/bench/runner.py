@@ -11,11 +11,12 @@ separate OS processes, wire their MAVLink port and CAN bus, supervise them, coll
    child's traceback (the bus and the profile while the programs start: a failure stops them);
 3. write the autopilot's own configuration file (`autopilot.toml`, the form field integration uses)
    and the run manifest `run.json`;
-4. start both programs at once (each imports its modules and opens its bus and MAVLink link on
-   its own core: the plant prints LISTENING, the autopilot READY; the plant begins at the
-   autopilot's HEARTBEAT, which the autopilot sends as soon as it hears the plant's devices claim
-   their addresses, and prints RUNNING, then DONE at the end), and, while they start, check the
-   bus and the CAN profile (step 2) and write the manifest;
+4. start the plant emulator, which opens its bus first thing and prints LISTENING, then at once the
+   autopilot (the two import their modules and open their links on a core each, so their
+   start-ups overlap; the autopilot prints READY); the plant begins at the autopilot's HEARTBEAT,
+   which the autopilot sends at start and again as soon as it hears the plant's devices claim
+   their addresses, prints RUNNING, then DONE at the end; while they start, check the bus and the
+   CAN profile (step 2) and write the manifest;
 5. supervise: every wait has a time-out; a child that exits early is named with the tail of its
    stderr and the other is stopped (SIGTERM, then SIGKILL); progress is shown on a terminal;
 6. stop the autopilot with SIGTERM (it sends its final midships order, says "run finished" and exits
@@ -574,23 +575,24 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
     children = [plant, autopilot]
     steal_before = steal_seconds() if mode != "lockstep" else None
     try:
-        # both programs at once: their start-up (imports, profile, sockets) is most of the time to the
-        # first tick, and each has a core; the order does not matter (the autopilot announces itself
-        # until the plant answers, the plant waits for it)
+        # the two programs' start-ups (imports, profile, sockets: most of the time to the first tick)
+        # overlap, each on its core: the plant opens its bus first thing and says LISTENING, and the
+        # autopilot starts then, so everything it sends reaches the plant (its address claim, its
+        # ISO Request) and can.log holds the same start-up frames run after run; the autopilot
+        # announces itself until the plant answers, the plant waits for it
         plant.start()
-        autopilot.start()
         # meanwhile, here (python-can and the codecs are imported only now, off the path to the
-        # programs' start): the pre-flight of the bus and the profile (a failure stops both
-        # programs) and the manifest
+        # programs' start): the pre-flight of the bus and the profile (a failure stops the programs)
         preflight_bus(bus)
+        plant.wait_line("LISTENING", START_TIMEOUT_S)
+        stage("plant_listening")
+        autopilot.start()
         from hil.wire.codecs.can import CanProfile
         from hil.wire.node import plant_device_addresses
 
         CanProfile.load(profile)  # a bad profile fails here, naming its file and field
         info.extra["plant_addresses"] = plant_device_addresses()
         write_manifest(out, info)
-        plant.wait_line("LISTENING", START_TIMEOUT_S, others=(autopilot,))
-        stage("plant_listening")
         autopilot.wait_line("READY", START_TIMEOUT_S, others=(plant,))
         stage("autopilot_ready")
         plant.wait_line("RUNNING", START_TIMEOUT_S, others=(autopilot,))

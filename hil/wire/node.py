@@ -246,14 +246,14 @@ class WireNode:
         self._codec = mav.MavlinkCodec(MAV_SYSTEM, component)  # socket-free: the rehearsal packs and parses with it
 
     @classmethod
-    def open(cls, program: str, *, bus: str, mavlink_url: str, component: int, can_profile: str,
+    def open(cls, program: str, *, bus: "str | can.BusABC", mavlink_url: str, component: int, can_profile: str,
              devices: list, signing: dict | None = None, **kwargs) -> "WireNode":
-        """Load the profile, open the bus and the MAVLink endpoint (`hil.wire.bus.open_bus`,
-        `hil.wire.links.open_mavlink`, with the keyword arguments `signing` for a signed link: its
-        ``signing_key`` and what may come unsigned). Raises the UserError of whichever fails, with
-        nothing left open."""
+        """Load the profile, open the bus (a spec for `hil.wire.bus.open_bus`, or a bus the program
+        opened already) and the MAVLink endpoint (`hil.wire.links.open_mavlink`, with the keyword
+        arguments `signing` for a signed link: its ``signing_key`` and what may come unsigned).
+        Raises the UserError of whichever fails, with nothing left open."""
         profile = CanProfile.load(can_profile)
-        the_bus = open_bus(bus)
+        the_bus = open_bus(bus) if isinstance(bus, str) else bus
         try:
             link = open_mavlink(mavlink_url, MAV_SYSTEM, component, **(signing or {}))
         except BaseException:
