@@ -126,16 +126,22 @@ def test_the_profile_leaves_network_management_alone():
 
 
 @pytest.mark.skipif(__import__("shutil").which("analyzerjs") is None, reason="canboatjs analyzerjs not installed")
-def test_canboat_decodes_every_device_s_product_information_and_heartbeat():
-    """CANboat's analyzer (canboatjs `analyzerjs`) reads each plant device's 126996 (a fast packet)
-    and 126993 as the bench means them."""
+def test_canboat_decodes_every_device_s_product_information_heartbeat_and_nack():
+    """CANboat's analyzer (canboatjs `analyzerjs`) reads each plant device's 126996 (a fast packet),
+    126993, and the 59392 NACK it answers a request for 130306 Wind Data with (none of them sends
+    it; a request for one it sends gets no NACK), as the bench means them."""
     import json
     import subprocess
 
     lines = []
     for device in PLANT_DEVICES:
         claimer = device.claimer()
-        frames = n2k.product_information_frames(claimer.product, device.address, 0) + [n2k.heartbeat_frame(device.address, 3)]
+        claimer.start()
+        frames = (n2k.product_information_frames(claimer.product, device.address, 0) + [n2k.heartbeat_frame(device.address, 3)]
+                  + claimer.handle(n2k.iso_request_frame(130306, 0x20, destination=device.address)))
+        assert claimer.handle(n2k.iso_request_frame(127250 if device.key in ('gyro', 'compass') else 129025
+                                                    if device.key == 'gnss' else 127245 if device.key == 'steering'
+                                                    else 127488, 0x20, destination=device.address)) == []
         lines += [f"({1.0 + 0.001 * len(lines):.6f}) can0 {m.arbitration_id:08X}#{bytes(m.data).hex().upper()}"
                   for m in frames]
     out = subprocess.run(["analyzerjs"], input="\n".join(lines) + "\n", capture_output=True, text=True,
@@ -150,3 +156,4 @@ def test_canboat_decodes_every_device_s_product_information_and_heartbeat():
             pytest.approx(product.nmea2000_version), product.load_equivalency)
         assert (beat["Data transmit offset"], beat["Sequence Counter"], beat["Equipment Status"]) == (
             "00:01:00", 3, "Operational")
+        assert decoded[(59392, device.address)] == {"Control": "NAK", "PGN": 130306}

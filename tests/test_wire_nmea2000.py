@@ -184,6 +184,23 @@ def test_claimer_answers_requests_global_and_direct():
     assert claimer.stats["requests_answered"] == 2
 
 
+def test_a_request_to_a_device_for_a_pgn_it_does_not_support_is_nacked():
+    """ISO 11783-3: a request addressed to the device for a PGN it does not support gets 59392 ISO
+    Acknowledgement, control 1 (NACK), group function 0xFF, the PGN requested, to global; a global
+    request for it gets nothing; the PGNs it supports get their answers."""
+    claimer = n2k.AddressClaimer(n2k.IsoName(unique_number=1), preferred_address=0x10)
+    claimer.start()
+    [nack] = claimer.handle(n2k.iso_request_frame(127250, 0x20, destination=0x10))
+    assert nack.arbitration_id == 0x18E8FF10 and len(nack.data) == 8
+    assert bytes(nack.data).hex().upper() == "01FFFFFFFF12F101"
+    assert n2k.parse_iso_acknowledgement(nack) == {"control": 1, "group_function": 0xFF, "pgn": 127250, "source": 0x10}
+    assert claimer.handle(n2k.iso_request_frame(127250, 0x20)) == []                    # global: no answer
+    assert claimer.handle(n2k.iso_request_frame(127250, 0x20, destination=0x11)) == []  # not ours
+    assert [m.arbitration_id for m in claimer.handle(n2k.iso_request_frame(60928, 0x20, destination=0x10))] == [0x18EEFF10]
+    assert claimer.stats["requests_nacked"] == 1 and n2k.PGN_ISO_ACKNOWLEDGEMENT in n2k.NETWORK_PGNS
+    assert n2k.parse_iso_acknowledgement(n2k.iso_request_frame(127250, 0x20)) is None
+
+
 def test_claim_contention_lower_name_wins():
     strong = n2k.AddressClaimer(n2k.IsoName(unique_number=1), preferred_address=0x10)
     weak = n2k.AddressClaimer(n2k.IsoName(unique_number=2), preferred_address=0x10)

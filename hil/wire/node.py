@@ -113,6 +113,10 @@ class PgnSchedule:
 
 # the PGNs each program sends on the schedule (its ``--can-rate PGN=HZ`` may set these only)
 PLANT_SCHEDULED_PGNS = (127245, 127250, 127251, 127488, 129025, 129026)
+# semantic signal -> the PGNs that carry it on the default profile (NMEA 2000; the engine's J1939 EEC1
+# too): a device is not asked in vain for these (no NACK; its scheduled frames answer)
+SIGNAL_PGNS = {"rudder_position": (127245,), "heading": (127250,), "yaw_rate": (127251,),
+               "lat": (129025,), "lon": (129025,), "cog": (129026,), "sog": (129026,), "rpm": (127488, 61444)}
 AUTOPILOT_SCHEDULED_PGNS = (129283, 127237)
 HEADING_PGNS = (127250, 127251)  # the autopilot's tick is slaved to these: never slower than the control rate
 
@@ -162,7 +166,8 @@ class Device:
         with its product information (126996) and a heartbeat every 60 s."""
         address = self.address if address is None else address
         name = device_name(address, self.function, self.device_class)
-        return n2k.AddressClaimer(name, address, product=self.product(name))
+        sends = frozenset(pgn for signal in self.signals for pgn in SIGNAL_PGNS.get(signal, ()))
+        return n2k.AddressClaimer(name, address, product=self.product(name), sends=sends)
 
     def product(self, name: n2k.IsoName) -> n2k.ProductInfo:
         """126996 of this device: its model, shiphil's version, the NAME's unique number as serial."""

@@ -2,14 +2,15 @@
 
 Owns: the 29-bit identifier (priority, data page, PDU format, PDU specific, source address), fast packet
 framing and reassembly (NMEA 2000 Appendix / ISO 11783-3 style multi-frame messages up to 223 bytes),
-the 64-bit ISO NAME, ISO Address Claim (PGN 60928) and ISO Request (PGN 59904), and what every NMEA 2000
+the 64-bit ISO NAME, ISO Address Claim (PGN 60928), ISO Request (PGN 59904) and its NACK (ISO
+Acknowledgement, PGN 59392), and what every NMEA 2000
 device does besides its data: 126996 Product Information on request and 126993 Heartbeat every 60 s.
 
 Identifier layout (bit 28 .. 0):  priority(3) | EDP(1)=0 | DP(1) | PF(8) | PS(8) | SA(8).
 PGN = DP<<16 | PF<<8 | (PS if PF >= 240 else 0).  For PF < 240 (PDU1) PS is the destination address.
 
 The ISO NAME, the request payload, the product information and the heartbeat are encoded by cantools
-from the messages ``IsoAddressClaim``, ``IsoRequest``, ``ProductInformation`` and ``Heartbeat`` of
+from the messages ``IsoAddressClaim``, ``IsoRequest``, ``IsoAcknowledgement``, ``ProductInformation`` and ``Heartbeat`` of
 ``hil/wire/dbc/nmea2000_shiphil.dbc``; the identifier helpers are shifts checked against
 ``cantools.j1939`` in the tests.
 """
@@ -26,12 +27,14 @@ import cantools
 
 from hil.wire.codecs import CodecError
 
+PGN_ISO_ACKNOWLEDGEMENT = 59392
 PGN_ISO_REQUEST = 59904
 PGN_ADDRESS_CLAIM = 60928
 PGN_HEARTBEAT = 126993
 PGN_PRODUCT_INFORMATION = 126996
 # the network-management PGNs every device handles itself (never a profile's data)
-NETWORK_PGNS = frozenset((PGN_ISO_REQUEST, PGN_ADDRESS_CLAIM, PGN_HEARTBEAT, PGN_PRODUCT_INFORMATION))
+NETWORK_PGNS = frozenset((PGN_ISO_ACKNOWLEDGEMENT, PGN_ISO_REQUEST, PGN_ADDRESS_CLAIM, PGN_HEARTBEAT,
+                          PGN_PRODUCT_INFORMATION))
 GLOBAL_ADDRESS = 255  # destination "all devices"
 NULL_ADDRESS = 254  # source of a device that could not claim an address
 MAX_UNICAST_ADDRESS = 253
@@ -321,6 +324,35 @@ def iso_request_frame(requested_pgn: int, source: int, destination: int = GLOBAL
         is_extended_id=True, data=data)
 
 
+ISO_NACK = 1  # 59392's Control: 0 ACK, 1 NACK, 2 access denied, 3 cannot respond (address busy)
+GROUP_FUNCTION_NONE = 0xFF  # 59392's group function value when the request was not a group function's
+
+
+def iso_acknowledgement_frame(pgn: int, source: int, control: int = ISO_NACK) -> can.Message:
+    """An ISO Acknowledgement (PGN 59392, ISO 11783-3) of `pgn` from `source`, to the global address:
+    by default the NACK a device sends for a PGN it was asked for and does not support."""
+    message = _network_db().get_message_by_name("IsoAcknowledgement")
+    data = message.encode({"Control": control, "GroupFunction": GROUP_FUNCTION_NONE, "Reserved": 0xFFFFFF,
+                           "AcknowledgedPgn": pgn}, scaling=False, strict=True)
+    return can.Message(
+        arbitration_id=compose_id(PGN_ISO_ACKNOWLEDGEMENT, source, PRIORITY_ISO_REQUEST, GLOBAL_ADDRESS),
+        is_extended_id=True, data=data)
+
+
+def parse_iso_acknowledgement(msg: can.Message) -> dict | None:
+    """59392's fields (Control, GroupFunction, AcknowledgedPgn) and its source, or None if `msg` is
+    not one (or malformed)."""
+    try:
+        if not msg.is_extended_id or parse_id(msg.arbitration_id).pgn != PGN_ISO_ACKNOWLEDGEMENT or len(msg.data) != 8:
+            return None
+        message = _network_db().get_message_by_name("IsoAcknowledgement")
+        fields = message.decode(bytes(msg.data), decode_choices=False, scaling=False)
+        return {"control": int(fields["Control"]), "group_function": int(fields["GroupFunction"]),
+                "pgn": int(fields["AcknowledgedPgn"]), "source": parse_id(msg.arbitration_id).source}
+    except Exception:
+        return None
+
+
 def parse_iso_request(msg: can.Message) -> int | None:
     """The requested PGN of an ISO Request frame, or None if `msg` is not one (or malformed)."""
     try:
@@ -447,6 +479,10 @@ class AddressClaimer:
     - an ISO Request for PGN 60928 to us or to global -> our claim (or "cannot claim" from 254);
     - an ISO Request for PGN 126996 to us or to global -> our `product` information (a fast packet),
       when we have an address and a `product`;
+    - an ISO Request to us (not to global) for a PGN we do not support (neither of those nor one of
+      `sends`, the data PGNs the device sends on its schedule, which its next frame answers) -> an
+      ISO Acknowledgement 59392 NACK (ISO 11783-3: control 1, group function 0xFF, the PGN
+      requested), counted ``requests_nacked``;
     - a claim for our address by another NAME: if our NAME is lower (higher priority) we re-claim; if
       not, we move to the next free address (when arbitrary-address capable) and claim it, else we
       send "cannot claim" and `address` becomes 254.
@@ -457,13 +493,14 @@ class AddressClaimer:
     """
 
     def __init__(self, name: IsoName, preferred_address: int, product: ProductInfo | None = None,
-                 heartbeat_interval_s: float | None = HEARTBEAT_INTERVAL_S):
+                 heartbeat_interval_s: float | None = HEARTBEAT_INTERVAL_S, sends: frozenset = frozenset()):
         if not 0 <= preferred_address <= MAX_UNICAST_ADDRESS:
             raise CodecError(f"address claim: preferred address {preferred_address} outside 0..253")
         self.name = name
         self.preferred_address = preferred_address
         self.address = preferred_address
         self.product = product
+        self.sends = frozenset(sends)  # the data PGNs the device sends on its schedule: requests for them not NACKed
         self.heartbeat_interval_s = heartbeat_interval_s
         self.peers: dict[int, IsoName] = {}
         self.stats: Counter = Counter()
@@ -520,6 +557,12 @@ class AddressClaimer:
                 frames = product_information_frames(self.product, self.address, self._product_sequence)
                 self._product_sequence = (self._product_sequence + 1) % 8
                 return frames
+            if (requested is not None and cid.destination == self.address and self.claimed
+                    and requested not in (PGN_ADDRESS_CLAIM, PGN_PRODUCT_INFORMATION) and requested not in self.sends):
+                # ISO 11783-3: a request addressed to this device for a PGN it does not support gets a
+                # NACK; a global one gets nothing
+                self.stats["requests_nacked"] += 1
+                return [iso_acknowledgement_frame(requested, self.address)]
             return []
         if cid.pgn != PGN_ADDRESS_CLAIM:
             return []
