@@ -83,6 +83,21 @@ def test_the_circle_tests_allow_the_positions_wire_resolution_and_no_more():
     assert not outside["reached"]
 
 
+def test_a_turn_that_closes_the_track_without_crossing_its_course_is_complete_within_a_degree():
+    """After the starboard turn the ship is 300 m inside the corner (south of the eastbound leg) and
+    closes the track as a current setting it onto the track makes it: XTE 300 exp(-t/100) m at 10 m/s
+    east, so its COG stays left of the track course for ever. The turn is complete when the COG is
+    within 1 deg of the course (t = 284 s, XTE 17.5 m), not never (which reported the 300 m offset
+    at the switch as the error after the turn)."""
+    rows = [row(float(t), 7.0 * t, 0.0, 1) for t in range(100)]  # the switch 300 m before the corner
+    for t in range(100, 700):
+        rows.append(row(float(t), 1000.0 - 300.0 * math.exp(-(t - 100) / 100.0), 10.0 * (t - 100), 2))
+    m = compute_metrics(rows, ROUTE, lpp=100.0)
+    assert m["max_turn_overshoot_m"] == 0.0
+    assert m["max_abs_xte_after_turn_m"] == pytest.approx(300.0 * math.exp(-2.84), rel=0.03)  # ~17.5 m
+    assert m["legs"][1]["max_abs_xte_m"] == pytest.approx(300.0, rel=1e-6)
+
+
 def test_states_csv_round_trip_and_strict_metrics_json(tmp_path):
     rows = synthetic()[:3]
     rows[0]["lat_deg"] = 38.123456789

@@ -147,6 +147,9 @@ def route_progress(states, route, switch_radius_m: float) -> list[int]:
 # a ship the autopilot saw inside the circle may be true millimetres outside it (campaign run 0 of
 # seed_current_mc: 3 mm), and the metric should not call that route unfinished.
 CIRCLE_TOLERANCE_M = 0.05
+# A turn is complete when the COG first reaches the new track course; a ship that only approaches it
+# from the turn's own side counts as complete within this many degrees of it.
+TURN_COMPLETE_DEG = 1.0
 
 
 def compute_metrics(states, route, lpp: float, switch_radius_m: float | None = None,
@@ -163,7 +166,8 @@ def compute_metrics(states, route, lpp: float, switch_radius_m: float | None = N
     max_abs_xte_settled_m  largest |XTE| over the settled samples
     max_turn_overshoot_m   largest XTE on the outside of a turn, over the legs that start with a turn
     max_abs_xte_after_turn_m  largest |XTE| after the course over ground first reaches the new track
-                       course, over the legs that start with a turn
+                       course (or, if it only approaches it from the turn's side, first comes within
+                       TURN_COMPLETE_DEG of it), over the legs that start with a turn
     rudder_reversals_per_min  rudder direction reversals (actual rudder, hysteresis 0.5 deg) per
                        minute of settled samples
     total_rudder_travel_deg   sum of |change| of the actual rudder over the run
@@ -238,6 +242,11 @@ def compute_metrics(states, route, lpp: float, switch_radius_m: float | None = N
                 s = math.copysign(1.0, leg["course_change_deg"])
                 leg["max_turn_overshoot_m"] = float(max(0.0, np.max(-s * lx)))
                 aligned = np.nonzero(s * course_err[idx] >= 0.0)[0]
+                if not aligned.size:
+                    # a ship that closes the new track from the side it turned from (a current setting
+                    # it onto the track) never crosses the track course: its turn is complete once the
+                    # COG is within TURN_COMPLETE_DEG of it, not never (which took in the switch offset)
+                    aligned = np.nonzero(np.abs(course_err[idx]) <= TURN_COMPLETE_DEG)[0]
                 tail = lx[aligned[0]:] if aligned.size else lx
                 leg["max_abs_xte_after_turn_m"] = float(np.max(np.abs(tail)))
                 overshoots.append(leg["max_turn_overshoot_m"])
