@@ -692,7 +692,9 @@ def run_campaign(campaign: Campaign, out, *, workers: int | None = None, schedul
     open) instead of making one (the benchmark's warm workers). `stop_after` (tests) interrupts as
     Ctrl-C would once that many runs of this invocation have finished. An interrupt
     (KeyboardInterrupt) keeps what finished and re-raises."""
-    out = pathlib.Path(out)
+    from hil.bench.outdir import check_out_dir
+
+    out = check_out_dir(out)
     specs = run_specs(campaign, keep_root=(out / "runs") if keep_runs else None)
     validate_campaign(campaign, specs)
     out.mkdir(parents=True, exist_ok=True)

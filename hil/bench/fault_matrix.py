@@ -503,8 +503,9 @@ def run_matrix(matrix: Matrix, out, *, workers: int | None = None, progress: boo
     """Every row, `workers` at a time (default: one per core), in the matrix's order; writes
     DIR/faults.md and DIR/faults.json."""
     from hil.bench.campaign import default_workers
+    from hil.bench.outdir import check_out_dir
 
-    out = pathlib.Path(out)
+    out = check_out_dir(out)
     out.mkdir(parents=True, exist_ok=True)
     workers = workers or default_workers()
     results: dict[str, RowResult] = {}

@@ -3,7 +3,8 @@ separate OS processes, wire their MAVLink port and CAN bus, supervise them, coll
 
 `run_over_wire(scenario, scenario_path, mode, speed, out_dir, progress) -> metrics` does, in order:
 
-1. validate the scenario's optional `[wire]` and `[sensors]` tables (`wire_config`, and
+1. check the output directory (`hil.bench.outdir.check_out_dir`: a file there is a clear error) and
+   validate the scenario's optional `[wire]` and `[sensors]` tables (`wire_config`, and
    `plant_emulator.sensors.sensor_config`) — a bad field fails before anything starts;
 2. pre-flight the wire: the MAVLink UDP port (a free loopback port, or the configured one, which must
    be free), the CAN bus spec (opened once with `hil.wire.bus.open_bus` and closed) and the CAN
@@ -500,9 +501,11 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
     from hil.bench.report import build_report, write_manifest
 
     from autopilot.config import autopilot_config_to_toml
+    from hil.bench.outdir import check_out_dir
     from plant_emulator.scenario_plant import faults_of
     from plant_emulator.sensors import sensor_config
 
+    out = check_out_dir(out_dir)  # before any check that takes time, and long before any program starts
     if mode not in ("realtime", "accelerated", "lockstep"):
         raise UserError(f"unknown mode {mode!r}; expected realtime, accelerated or lockstep")
     if mode == "realtime":
@@ -530,7 +533,6 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
         bus = f"udp_multicast:{free_udp6_port()}"  # a private bus per run: parallel runs never cross-talk
     profile = can_profile_of(scenario, wire)
 
-    out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     _clean_outputs(out)
     (out / "autopilot.toml").write_text(autopilot_config_to_toml(config))

@@ -44,11 +44,12 @@ def add_parser(sub) -> None:
 
 def campaign_command(args) -> int:
     from hil.bench.campaign import load_campaign, run_campaign, summary_table
+    from hil.bench.outdir import check_out_dir
 
     campaign = load_campaign(args.campaign, runs=args.runs)
     if args.scheduler is not None and "://" not in args.scheduler:
         raise UserError(f"--scheduler expects an address such as tcp://127.0.0.1:8786, got {args.scheduler!r}")
-    out = pathlib.Path(args.out) if args.out else pathlib.Path("out") / "campaigns" / campaign.name
+    out = check_out_dir(pathlib.Path(args.out) if args.out else pathlib.Path("out") / "campaigns" / campaign.name)
     summary = run_campaign(campaign, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
                            keep_runs=args.keep_runs, progress=True)
     if args.json:

@@ -23,9 +23,10 @@ def add_parser(sub) -> None:
 
 def faults_command(args) -> int:
     from hil.bench.fault_matrix import DEFAULT_MATRIX, faults_table, load_matrix, run_matrix, summary
+    from hil.bench.outdir import check_out_dir
 
     matrix = load_matrix(args.matrix or DEFAULT_MATRIX)
-    out = pathlib.Path(args.out) if args.out else pathlib.Path("out") / "faults" / matrix.name
+    out = check_out_dir(pathlib.Path(args.out) if args.out else pathlib.Path("out") / "faults" / matrix.name)
     results = run_matrix(matrix, out, progress=not args.json)
     result = summary(matrix, results)
     if args.json:

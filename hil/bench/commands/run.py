@@ -57,6 +57,7 @@ def add_parser(sub) -> None:
 
 
 def run_command(args) -> int:
+    from hil.bench.outdir import check_out_dir
     from hil.wire.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
@@ -64,7 +65,7 @@ def run_command(args) -> int:
         scenario = scenario.with_controller(args.controller)
     if args.duration is not None:  # both programs and the in-process loop read the scenario's
         scenario = dataclasses.replace(scenario, duration_s=args.duration)
-    out = pathlib.Path(args.out) if args.out else pathlib.Path("out") / scenario.name
+    out = check_out_dir(pathlib.Path(args.out) if args.out else pathlib.Path("out") / scenario.name)
     if args.speed is not None and args.mode != "accelerated":
         raise UserError(f"--speed {args.speed} given with --mode {args.mode}: --speed applies to --mode accelerated only")
     if args.speed is not None and not args.speed > 0:
