@@ -10,6 +10,7 @@ import pytest
 
 from hil.bench import report
 from hil.cli import main as hil_main
+from hil.wire.errors import UserError
 
 
 def synthetic_run(out_dir, n=300):
@@ -76,3 +77,67 @@ def test_hil_report_command_rebuilds_from_states(tmp_path, capsys):
 def test_hil_report_on_a_missing_directory_is_a_clear_error(tmp_path, capsys):
     assert hil_main(["report", str(tmp_path / "nope")]) == 2
     assert "not a directory" in capsys.readouterr().err
+
+
+def test_read_states_reads_what_float_reads_and_a_bad_cell_as_nan(tmp_path):
+    rows = synthetic_run(tmp_path, n=50)
+    cols = report.read_states_columns(tmp_path / "states.csv")
+    for c in report.STATE_COLUMNS:
+        assert cols[c].tolist() == [float(r[c]) for r in rows], c   # the csv module writes repr: bit for bit
+    # a cell that is no number, a short row: cell by cell, NaN where there is no number
+    lines = (tmp_path / "states.csv").read_text().splitlines()
+    lines[3] = lines[3].replace(lines[3].split(",")[5], "n/a", 1)
+    lines[4] = ",".join(lines[4].split(",")[:-2])
+    (tmp_path / "states.csv").write_text("\n".join(lines) + "\n")
+    cols = report.read_states_columns(tmp_path / "states.csv")
+    assert math.isnan(cols["heading_deg"][2]) and cols["heading_deg"][1] == rows[1]["heading_deg"]
+    assert math.isnan(cols["wp_index"][3]) and math.isnan(cols["xte_m"][3]) and cols["rpm"][3] == 100.0
+    assert len(cols["t_s"]) == 50
+
+
+def test_the_track_drawn_in_a_forked_child_is_the_sequential_one(tmp_path):
+    synthetic_run(tmp_path)
+    assert report._fork_allowed()   # Linux, one thread: build_report forks
+    report.build_report(tmp_path)
+    states, info = report.read_states_columns(tmp_path / "states.csv"), report.read_manifest(tmp_path)
+    report.plot_track(states, info, tmp_path / "track-here.png")
+    assert (tmp_path / "track.png").read_bytes() == (tmp_path / "track-here.png").read_bytes()
+
+
+def _fails(path):
+    raise UserError(f"{path}: cannot draw")
+
+
+def _dies_in_a_child(parent_pid, path):
+    import os
+    import signal
+
+    if os.getpid() != parent_pid:
+        os.kill(os.getpid(), signal.SIGKILL)
+    path.write_text("drawn here")
+
+
+def test_a_failing_child_gives_the_sequential_error_and_a_dead_one_a_drawing_here(tmp_path):
+    import multiprocessing
+    import os
+
+    drawing = report.Drawing(_fails, tmp_path / "x.png")
+    assert drawing.proc is not None                         # forked
+    with pytest.raises(UserError, match=r"x\.png: cannot draw"):
+        drawing.wait()                                      # the child failed: drawn again here, which raises
+    drawing = report.Drawing(_dies_in_a_child, os.getpid(), tmp_path / "y.txt")
+    assert drawing.proc is not None
+    drawing.wait()                                          # killed by a signal: drawn here instead
+    assert (tmp_path / "y.txt").read_text() == "drawn here"
+    assert multiprocessing.active_children() == []          # every child reaped
+
+
+def test_a_failing_time_series_leaves_what_the_sequential_path_leaves(tmp_path):
+    import multiprocessing
+
+    synthetic_run(tmp_path)
+    states, info = report.read_states_columns(tmp_path / "states.csv"), report.read_manifest(tmp_path)
+    with pytest.raises(KeyError, match="start_s"):          # a fault record without its window
+        report.draw_plots(states, info, tmp_path, faults=[{"kind": "gnss_loss"}])
+    assert (tmp_path / "track.png").exists()                # drawn (first, sequentially), the child awaited
+    assert multiprocessing.active_children() == []

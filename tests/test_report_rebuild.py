@@ -111,3 +111,13 @@ def test_a_finished_run_ends_the_autopilot_with_run_finished_not_stopping(run_di
     err = (out / "autopilot.stderr").read_text()
     assert "autopilot: run finished (SIGTERM from the bench): final order rudder midships, rpm held" in err
     assert "stopping" not in err
+
+
+def test_the_lockstep_alert_times_need_no_tlog(run_dir):
+    """In lockstep the autopilot's clock is the plant's: the offsets read from the tlog (what a paced
+    run needs) are all 0, so the run's alerts, taken without reading it, are the same to the bit."""
+    from hil.bench.runner import autopilot_alerts
+
+    out, metrics = run_dir
+    from_tlog = autopilot_alerts(out)                       # no mode: the clock taken from the answers
+    assert from_tlog and from_tlog == autopilot_alerts(out, "lockstep") == metrics["alerts"]

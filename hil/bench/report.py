@@ -23,12 +23,14 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import pathlib
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from hil.bench.plots import ship_outline
+from hil.bench.plots import fixed_margins, ship_outline
 
 STATE_COLUMNS = ("t_s", "north_m", "east_m", "lat_deg", "lon_deg", "heading_deg", "u_mps", "v_mps",
                  "r_degps", "rudder_deg", "rudder_order_deg", "rpm", "rpm_order", "xte_m", "wp_index")
@@ -76,28 +78,37 @@ def read_manifest(out_dir) -> RunInfo:
 
 
 def read_states_columns(path) -> dict[str, np.ndarray]:
-    """states.csv -> {column: float array}. Raises UserError naming the file when a column is missing."""
+    """states.csv -> {column: float array}, a cell that is not a number as NaN. Raises UserError
+    naming the file when a column is missing."""
     from hil.wire.errors import UserError
 
     path = pathlib.Path(path)
     if not path.exists():
         raise UserError(f"{path}: no such file (a run directory holds states.csv)")
     with path.open(newline="") as fh:
-        reader = csv.DictReader(fh)
-        missing = [c for c in STATE_COLUMNS if c not in (reader.fieldnames or [])]
+        reader = csv.reader(fh)
+        fieldnames = next(reader, [])
+        missing = [c for c in STATE_COLUMNS if c not in fieldnames]
         if missing:
             raise UserError(f"{path}: missing column(s) {', '.join(missing)}; expected {', '.join(STATE_COLUMNS)}")
-        rows = list(reader)
-    cols = {}
-    for c in reader.fieldnames:
-        vals = []
-        for row in rows:
-            try:
-                vals.append(float(row[c]))
-            except (TypeError, ValueError):
-                vals.append(math.nan)
-        cols[c] = np.asarray(vals, dtype=float)
-    return cols
+        lines = fh.read().splitlines()
+    n = len(fieldnames)
+    try:  # numpy's parser: a tenth of the time of a float() per cell
+        table = np.loadtxt(lines, delimiter=",", dtype=float, comments=None, ndmin=2) if any(lines) \
+            else np.empty((0, n))
+        if table.shape[1] != n:
+            raise ValueError("a row of another length than the header")
+    except ValueError:  # a cell that is no number (NaN), a short or long row: cell by cell
+        rows = [row[:n] + [""] * (n - len(row)) for row in csv.reader(lines) if row]
+        table = np.array([[_number(cell) for cell in row] for row in rows], dtype=float).reshape(-1, n)
+    return {c: np.ascontiguousarray(table[:, i]) for i, c in enumerate(fieldnames)}
+
+
+def _number(cell) -> float:
+    try:
+        return float(cell)
+    except (TypeError, ValueError):
+        return math.nan
 
 
 def plot_track(states: dict, info: RunInfo, path, outlines: int = 14) -> pathlib.Path:
@@ -134,7 +145,7 @@ def plot_track(states: dict, info: RunInfo, path, outlines: int = 14) -> pathlib
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     ax.set_title(f"{info.name}: track against planned route" + (f" ({info.mode})" if info.mode else ""))
-    fig.tight_layout()
+    fixed_margins(fig, left=0.95, right=0.2, bottom=0.6, top=0.45)
     path = pathlib.Path(path)
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -189,7 +200,7 @@ def plot_timeseries(states: dict, info: RunInfo, path, faults=()) -> pathlib.Pat
             ax.legend(loc="upper right", fontsize=7)
     axes[-1].set_xlabel("time (s)")
     axes[0].set_title(f"{info.name}: motions, rudder, propeller and XTE against time")
-    fig.tight_layout()
+    fixed_margins(fig, left=1.0, right=0.2, bottom=0.55, top=0.4, hspace=0.12)
     path = pathlib.Path(path)
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -298,16 +309,95 @@ def write_report_md(out_dir, info: RunInfo, metrics: dict, source: str | None = 
     return path
 
 
+DRAW_TIMEOUT_S = 120.0  # a forked drawing not ended by then (a few tenths of a second, normally) is redrawn here
+
+
+def _fork_allowed() -> bool:
+    """Whether a child may be forked to draw: the platform forks, this process runs no other thread
+    (a fork copies the locks other threads hold; the runner has joined its own by then, while a
+    pytest-xdist or dask worker has its own threads) and is no daemon (multiprocessing gives those
+    no children)."""
+    import multiprocessing
+
+    return ("fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
+            and not multiprocessing.current_process().daemon)
+
+
+def _draw_and_exit(plot, args) -> None:
+    """The forked child: draw, then leave at once by its exit status alone (no handler, no flush of
+    the buffers it inherited: the parent's output is not written twice)."""
+    try:
+        plot(*args)
+    except BaseException:
+        os._exit(1)
+    os._exit(0)
+
+
+class Drawing:
+    """`plot(*args)` (a plot function that writes its file) drawn in a forked child, where one may be
+    forked (`_fork_allowed`), while this process goes on; else drawn at `wait()`. The child inherits
+    matplotlib imported (the caller imports it first) and the data, and says only whether it
+    succeeded (its exit status). `wait()` joins it; when the child failed in any way (an exception,
+    a signal, no end within DRAW_TIMEOUT_S: it is killed then) the plot is drawn again here, so the
+    error is the one the sequential path raises, raised here, and never a hang."""
+
+    def __init__(self, plot, *args):
+        self.plot, self.args, self.proc = plot, args, None
+        if _fork_allowed():
+            import multiprocessing
+
+            proc = multiprocessing.get_context("fork").Process(target=_draw_and_exit, args=(plot, args),
+                                                               name=f"report-{plot.__name__}")
+            try:
+                proc.start()
+            except OSError:  # no process to be had (EAGAIN, ENOMEM): drawn here at wait()
+                proc = None
+            self.proc = proc
+
+    def wait(self, redraw: bool = True) -> None:
+        """The plot drawn: the child's end awaited, or the plot drawn here. `redraw=False` (the caller
+        failed meanwhile) only awaits the child."""
+        proc, self.proc = self.proc, None
+        if proc is None:
+            if redraw:
+                self.plot(*self.args)
+            return
+        proc.join(DRAW_TIMEOUT_S)
+        if proc.exitcode is None:
+            proc.kill()
+            proc.join()
+        if proc.exitcode != 0 and redraw:
+            self.plot(*self.args)
+
+
+def draw_plots(states: dict, info: RunInfo, out_dir, faults=()) -> None:
+    """track.png and timeseries.png of a run directory, at the same time: the track in a forked child
+    (`Drawing`) while this process draws the time series (the larger of the two), or one after the
+    other where no child may be forked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot  # noqa: F401  (before the fork: the child inherits it imported)
+
+    out_dir = pathlib.Path(out_dir)
+    track = Drawing(plot_track, states, info, out_dir / "track.png")
+    try:
+        plot_timeseries(states, info, out_dir / "timeseries.png", faults=faults)
+    except BaseException:
+        track.wait(redraw=False)
+        raise
+    track.wait()
+
+
 def build_report(out_dir, info: RunInfo | None = None, metrics: dict | None = None) -> pathlib.Path:
-    """Plots and report.md for a run directory; returns the report path."""
+    """Plots (`draw_plots`) and report.md for a run directory; returns the report path."""
     out_dir = pathlib.Path(out_dir)
     info = info or read_manifest(out_dir)
     states = read_states_columns(out_dir / "states.csv")
     if metrics is None:
         mpath = out_dir / "metrics.json"
         metrics = json.loads(mpath.read_text()) if mpath.exists() else {}
-    plot_track(states, info, out_dir / "track.png")
-    plot_timeseries(states, info, out_dir / "timeseries.png", faults=metrics.get("faults") or ())
+    draw_plots(states, info, out_dir, faults=metrics.get("faults") or ())
     return write_report_md(out_dir, info, metrics)
 
 
@@ -552,7 +642,7 @@ def rebuilt_metrics(out_dir, rows, scenario, info: RunInfo) -> dict:
     stats = json.loads(stats_path.read_text()) if stats_path.exists() else None
     metrics.update(run_figures(info.mode or None, info.extra.get("speed"), stats, info.extra.get("host_steal_ms")))
     if (pathlib.Path(out_dir) / "autopilot_stats.json").exists():  # the autopilot's alert states, as kept
-        metrics["alerts"] = autopilot_alerts(out_dir)
+        metrics["alerts"] = autopilot_alerts(out_dir, info.mode or None)
     return metrics
 
 
@@ -585,7 +675,6 @@ def rebuild_from_logs(out_dir, info: RunInfo | None = None, scenario_path=None) 
     metrics = rebuilt_metrics(out_dir, read_states_csv(out_dir / "states_from_logs.csv"), scenario, info)
     write_metrics_json(out_dir / "metrics_from_logs.json", metrics)
     states = read_states_columns(out_dir / "states_from_logs.csv")
-    plot_track(states, info, out_dir / "track.png")
-    plot_timeseries(states, info, out_dir / "timeseries.png")
+    draw_plots(states, info, out_dir)
     return write_report_md(out_dir, info, metrics,
                            source="states replayed from the orders in can.log and mavlink.tlog (states_from_logs.csv)")

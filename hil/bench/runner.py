@@ -23,7 +23,9 @@ separate OS processes, wire their MAVLink port and CAN bus, supervise them, coll
 6. stop the autopilot with SIGTERM (it sends its final midships order, says "run finished" and exits
    0; an interrupted or failed run stops what still runs with SIGINT instead), then compute
    `metrics.json` from the plant's `states.csv` (same keys as the in-process run, plus the latency
-   and jitter figures the plant measured in realtime/accelerated) and build the report.
+   and jitter figures the plant measured in realtime/accelerated) and build the report (its two
+   plots drawn at once, `hil.bench.report.draw_plots`; what it imports, scipy.signal and matplotlib,
+   imported in a thread during the run).
 
 Outputs in `out_dir`: states.csv, can.log, mavlink.tlog, metrics.json, run.json, autopilot.toml,
 autopilot.csv, plant_stats.json, autopilot_stats.json, report.md, track.png, timeseries.png, and each
@@ -111,14 +113,18 @@ TIMING_KEYS = ("latency_p50_ms", "latency_p99_ms", "latency_max_ms", "jitter_p50
                "late_ticks", "late_tick_tolerance_ms", "tick_late_p99_ms", "tick_late_max_ms")
 
 
-def autopilot_clock(out: pathlib.Path):
+def autopilot_clock(out: pathlib.Path, mode: str | None = None):
     """A function taking a time on the autopilot's clock to the plant's. Lockstep: the identity (the
-    autopilot's time is the plant's). Realtime and accelerated: the autopilot runs its own clock
-    from its start (a restart sets it back to 0), while the plant's time falls behind the wall clock
-    when it runs late; so the offset is taken locally, from the answers (HIL_ACTUATOR_CONTROLS) in
-    the tlog just before the time asked for: the plant's receive time minus the tick time the
-    answer carries, the median of the last 20, over the autopilot run whose records are read (the
-    answers after the last time their stamps went back)."""
+    autopilot's time is the plant's: the plant logs each answer at its tick's own time, so the
+    offsets below are all 0.0), returned at once when `mode` says "lockstep", without the parse of
+    the whole tlog (about a second of pymavlink for the seed route). Realtime and accelerated: the
+    autopilot runs its own clock from its start (a restart sets it back to 0), while the plant's
+    time falls behind the wall clock when it runs late; so the offset is taken locally, from the
+    answers (HIL_ACTUATOR_CONTROLS) in the tlog just before the time asked for: the plant's receive
+    time minus the tick time the answer carries, the median of the last 20, over the autopilot run
+    whose records are read (the answers after the last time their stamps went back)."""
+    if mode == "lockstep":
+        return lambda t: t
     import numpy as np
 
     from hil.wire.logs import read_tlog
@@ -144,12 +150,12 @@ def autopilot_clock(out: pathlib.Path):
     return to_plant
 
 
-def autopilot_alerts(out_dir) -> list:
+def autopilot_alerts(out_dir, mode: str | None = None) -> list:
     """metrics.json's ``alerts`` of a two-process run: every alert state change the autopilot kept
     in its stats file (``autopilot_stats.json``), {t_s, id, severity, state, text}, its times taken
-    from the autopilot's clock to the plant's (`autopilot_clock`: in realtime and accelerated runs the
-    autopilot keeps its own clock from its start), so they stand on the time axis of states.csv and
-    the faults' windows; empty without the file."""
+    from the autopilot's clock to the plant's (`autopilot_clock`, given the run's `mode`: in realtime
+    and accelerated runs the autopilot keeps its own clock from its start), so they stand on the time
+    axis of states.csv and the faults' windows; empty without the file."""
     path = pathlib.Path(out_dir) / "autopilot_stats.json"
     try:
         alerts = json.loads(path.read_text()).get("alerts")
@@ -157,7 +163,7 @@ def autopilot_alerts(out_dir) -> list:
         return []
     if not isinstance(alerts, list):
         return []
-    clock = autopilot_clock(pathlib.Path(out_dir))
+    clock = autopilot_clock(pathlib.Path(out_dir), mode)
     out = []
     for a in alerts:
         if isinstance(a, dict) and isinstance(a.get("t_s"), (int, float)):
@@ -185,11 +191,18 @@ def run_figures(mode: str | None, speed: float | None, stats: dict | None, host_
     return out
 
 
-def _preload_plotting() -> None:
-    """Import matplotlib (0.4-0.5 s, the biggest part of the report's cost) during the run, off the
-    path to the first tick: the two programs start at once, one on each core, but in lockstep they
-    then take turns (one waits while the other works), so a core is mostly free. The report then
-    finds it imported; a failure here is left for the report to raise itself."""
+def _preload_report(plots: bool = True) -> None:
+    """Import what the end of the run needs and the programs do not: scipy.signal (about 1 s, for the
+    metrics' rudder-order filter) and, with `plots`, matplotlib (0.4-0.5 s, the report's plots),
+    during the run, off the path to the first tick: the two programs start at once, one on each core,
+    but in lockstep they then take turns (one waits while the other works), so a core is mostly free.
+    The end of the run then finds them imported; a failure here is left for it to raise itself."""
+    try:
+        import scipy.signal  # noqa: F401
+    except Exception:
+        pass
+    if not plots:
+        return
     try:
         import matplotlib
 
@@ -599,8 +612,8 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
         stage("autopilot_ready")
         plant.wait_line("RUNNING", START_TIMEOUT_S, others=(autopilot,))
         stage("first_tick")
-        if report:
-            threading.Thread(target=_preload_plotting, name="preload-matplotlib", daemon=True).start()
+        preload = threading.Thread(target=_preload_report, args=(report,), name="preload-report", daemon=True)
+        preload.start()
         deadline = time.monotonic() + timeout_s
         seen = 0
         t_plant = 0.0
@@ -678,6 +691,9 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
     bar.done()
     stage("stopped")
 
+    # the imports done (one that failed is tried again where it is needed, and raises there); the
+    # report's forked child (`hil.bench.report.draw_plots`) needs this process to run no other thread
+    preload.join()
     rows = read_states_csv(out / "states.csv")
     metrics = run_metrics(rows, scenario, config, ship.name, ship.rudder_rate)
     stats = json.loads((out / "plant_stats.json").read_text())
@@ -692,7 +708,7 @@ def run_over_wire(scenario, scenario_path, mode: str = "lockstep", speed: float 
         write_manifest(out, info)  # so `hil report DIR` finds it
     metrics.update(run_figures(mode, speed, stats, host_steal_ms))
     kills.apply_to(metrics.get("faults") or [])
-    metrics["alerts"] = autopilot_alerts(out)
+    metrics["alerts"] = autopilot_alerts(out, mode)
     write_metrics_json(out / "metrics.json", metrics)
     write_faults_csv(out / "faults.csv", metrics.get("faults") or [])
     if report:
