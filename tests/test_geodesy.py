@@ -53,3 +53,16 @@ def test_to_local_is_pymap3d_geodetic2ned_bit_for_bit(lat0, lon0, dlat, dlon):
     origin = GeoOrigin(lat0, lon0)
     n, e, _d = pymap3d.geodetic2ned(lat0 + dlat, lon0 + dlon, 0.0, lat0, lon0, 0.0)
     assert to_local(lat0 + dlat, lon0 + dlon, origin) == (float(n), float(e))
+
+
+def test_to_local_asked_again_answers_the_same_bits_signed_zeros_included():
+    # to_local remembers its last answers: a repeated point, and a zero of the other sign (equal as
+    # a key, not always as an answer), must give pymap3d's own bits every time, in any order
+    def ned(lat, lon, origin):
+        n, e, _d = pymap3d.geodetic2ned(lat, lon, 0.0, origin.lat_deg, origin.lon_deg, 0.0)
+        return repr((float(n), float(e)))
+
+    for origin in (GeoOrigin(0.0, 0.0), GeoOrigin(38.8, 122.0)):
+        points = [(0.0, 0.0), (-0.0, 0.0), (0.0, -0.0), (-0.0, -0.0), (38.81, 122.01), (0.0, 122.0), (-0.0, 122.0)]
+        for lat, lon in points + points[::-1] + points:
+            assert repr(to_local(lat, lon, origin)) == ned(lat, lon, origin), (origin, lat, lon)
