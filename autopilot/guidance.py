@@ -25,17 +25,28 @@ class LegErrors:
     length_m: float
 
 
-def leg_errors(north: float, east: float, start: tuple[float, float], end: tuple[float, float]) -> LegErrors:
-    """Along-track and cross-track position of (north, east) relative to the leg start -> end."""
+def leg_geometry(start: tuple[float, float], end: tuple[float, float]) -> tuple[float, float, float, float]:
+    """What does not change along the leg start -> end: (length, cos and sin of its bearing, the
+    bearing in [0, 2 pi)); `LosGuidance` keeps it per leg."""
     dn, de = end[0] - start[0], end[1] - start[1]
     length = math.hypot(dn, de)
     if length == 0.0:
         raise ValueError(f"leg from {start} to {end} has zero length")
     chi = math.atan2(de, dn)
+    return length, math.cos(chi), math.sin(chi), wrap_2pi(chi)
+
+
+def _along_and_xte(north: float, east: float, start: tuple[float, float], cos_chi: float,
+                   sin_chi: float) -> tuple[float, float]:
     pn, pe = north - start[0], east - start[1]
-    along = pn * math.cos(chi) + pe * math.sin(chi)
-    xte = -pn * math.sin(chi) + pe * math.cos(chi)
-    return LegErrors(along, xte, wrap_2pi(chi), length)
+    return pn * cos_chi + pe * sin_chi, -pn * sin_chi + pe * cos_chi
+
+
+def leg_errors(north: float, east: float, start: tuple[float, float], end: tuple[float, float]) -> LegErrors:
+    """Along-track and cross-track position of (north, east) relative to the leg start -> end."""
+    length, cos_chi, sin_chi, course = leg_geometry(start, end)
+    along, xte = _along_and_xte(north, east, start, cos_chi, sin_chi)
+    return LegErrors(along, xte, course, length)
 
 
 def los_lookahead(xte_m: float, radius_m: float) -> float:
@@ -44,12 +55,15 @@ def los_lookahead(xte_m: float, radius_m: float) -> float:
     return math.sqrt(radius_m * radius_m - xte_m * xte_m) if abs(xte_m) < radius_m else 0.0
 
 
-def los_heading(xte_m: float, track_course_rad: float, radius_m: float) -> float:
-    """Desired heading towards the LOS point (eq. 18): track course + atan2(-y, lookahead).
+def los_heading(xte_m: float, track_course_rad: float, radius_m: float, lookahead_m: float | None = None) -> float:
+    """Desired heading towards the LOS point (eq. 18): track course + atan2(-y, lookahead)
+    (`lookahead_m`: `los_lookahead(xte_m, radius_m)` when the caller has it already).
 
     If the circle does not reach the track (|y| >= R) the ship is sent straight back to it (90 deg).
     """
-    return wrap_2pi(track_course_rad + math.atan2(-xte_m, los_lookahead(xte_m, radius_m)))
+    if lookahead_m is None:
+        lookahead_m = los_lookahead(xte_m, radius_m)
+    return wrap_2pi(track_course_rad + math.atan2(-xte_m, lookahead_m))
 
 
 def course_change(route: tuple, wp_index: int) -> float:
@@ -62,11 +76,16 @@ def course_change(route: tuple, wp_index: int) -> float:
     return wrap_pi(chi2 - chi1)
 
 
+def turn_tangent(turn_radius_m: float, course_change_rad: float) -> float:
+    """The tangent length of a turn of radius R through the course change, R tan(|dchi|/2)."""
+    return turn_radius_m * math.tan(min(abs(course_change_rad), math.radians(170.0)) / 2.0)
+
+
 def wheel_over_distance(turn_radius_m: float, course_change_rad: float, speed_mps: float = 0.0,
                         lag_s: float = 0.0) -> float:
     """Distance before the waypoint at which to put the rudder over: the tangent length of a turn of
     radius R through the course change, R tan(|dchi|/2), plus the distance run during the steering lag."""
-    return turn_radius_m * math.tan(min(abs(course_change_rad), math.radians(170.0)) / 2.0) + speed_mps * lag_s
+    return turn_tangent(turn_radius_m, course_change_rad) + speed_mps * lag_s
 
 
 def validate_route(route) -> tuple[tuple[float, float], ...]:
@@ -122,60 +141,86 @@ class LosGuidance:
         if config.course_change_indication_s < 60.0:
             raise ValueError("course_change_indication_s: IMO MSC.74(69) asks for at least 60 s")
         self.config = config
+        self._legs: dict = {}  # wp_index -> what does not change on its leg (`_leg`)
+        self._legs_of = (None, None)  # the (route, config) they were computed for
         self.reset()
 
     def reset(self) -> None:
         self.wp_index = 1
         self.reached = False
 
+    def _leg(self, wp_index: int) -> tuple:
+        """What the update needs of the leg to `wp_index` and does not change while the route and the
+        config stay: its start, its waypoint, `leg_geometry`, the course change at its waypoint and the
+        turn's tangent length there (None without a wheel-over turn)."""
+        route, cfg = self.route, self.config
+        if self._legs_of[0] is not route or self._legs_of[1] is not cfg:
+            self._legs, self._legs_of = {}, (route, cfg)
+        leg = self._legs.get(wp_index)
+        if leg is None:
+            dchi = course_change(route, wp_index)
+            tangent = (turn_tangent(cfg.turn_radius_m, dchi)
+                       if cfg.wheel_over and cfg.turn_radius_m and wp_index < len(route) - 1 else None)
+            leg = self._legs[wp_index] = (route[wp_index - 1], route[wp_index],
+                                          *leg_geometry(route[wp_index - 1], route[wp_index]), dchi, tangent)
+        return leg
+
     def _switch_distance(self, wp_index: int, speed: float) -> float:
         """Along-track distance before waypoint `wp_index` where the turn onto the next leg begins."""
         cfg = self.config
         wod = cfg.switch_radius_m
-        if cfg.wheel_over and cfg.turn_radius_m and wp_index < len(self.route) - 1:
-            wod = max(wod, wheel_over_distance(cfg.turn_radius_m, course_change(self.route, wp_index),
-                                               speed, cfg.wheel_over_lag_s))
+        tangent = self._leg(wp_index)[7]
+        if tangent is not None:
+            wod = max(wod, tangent + speed * cfg.wheel_over_lag_s)  # wheel_over_distance, its tangent kept
         return wod
 
     def update(self, north: float, east: float, speed_mps: float = 0.0) -> GuidanceOutput:
+        cfg = self.config
         last = len(self.route) - 1
         switched = False
+        measured = None  # (wp_index, along, xte, dist) of the leg last measured in the loop
         while not self.reached:
-            wp = self.route[self.wp_index]
-            err = leg_errors(north, east, self.route[self.wp_index - 1], wp)
+            i = self.wp_index
+            start, wp, length, cos_chi, sin_chi, _course, _dchi, _tangent = self._leg(i)
+            along, xte = _along_and_xte(north, east, start, cos_chi, sin_chi)
             dist = math.hypot(north - wp[0], east - wp[1])
-            to_go = err.length_m - err.along_m
+            measured = (i, along, xte, dist)
+            to_go = length - along
             # arrival: a noisy position estimate inside the circle may be a ship just outside it, so
             # with a margin the last waypoint is reached only that far inside
-            margin = self.config.arrival_margin_m if self.wp_index == last else 0.0
-            inside = dist <= self.config.switch_radius_m - margin
-            at_wheel_over = (self.config.wheel_over and self.wp_index < last
-                             and to_go <= self._switch_distance(self.wp_index, speed_mps)
-                             and abs(err.xte_m) <= self._switch_distance(self.wp_index, speed_mps))
-            passed = self.config.switch_on_passing and to_go < 0.0
+            margin = cfg.arrival_margin_m if i == last else 0.0
+            inside = dist <= cfg.switch_radius_m - margin
+            at_wheel_over = False
+            if cfg.wheel_over and i < last:
+                sd = self._switch_distance(i, speed_mps)
+                at_wheel_over = to_go <= sd and abs(xte) <= sd
+            passed = cfg.switch_on_passing and to_go < 0.0
             if not (inside or at_wheel_over or passed):
                 break
-            if self.wp_index == last:
+            if i == last:
                 self.reached = True
             else:
                 self.wp_index += 1
                 switched = True
-        wp = self.route[self.wp_index]
-        err = leg_errors(north, east, self.route[self.wp_index - 1], wp)
-        dist = math.hypot(north - wp[0], east - wp[1])
-        to_go = err.length_m - err.along_m
-        dchi = course_change(self.route, self.wp_index)
-        wod = self._switch_distance(self.wp_index, speed_mps)
-        if self.reached or self.wp_index == last or speed_mps <= 0.0:
+        i = self.wp_index
+        start, wp, length, cos_chi, sin_chi, course, dchi, _tangent = self._leg(i)
+        if measured is not None and measured[0] == i:  # the leg the loop stopped on: measured already
+            _i, along, xte, dist = measured
+        else:
+            along, xte = _along_and_xte(north, east, start, cos_chi, sin_chi)
+            dist = math.hypot(north - wp[0], east - wp[1])
+        to_go = length - along
+        wod = self._switch_distance(i, speed_mps)
+        if self.reached or i == last or speed_mps <= 0.0:
             t_wo = math.inf
         else:
             t_wo = max(to_go - wod, 0.0) / speed_mps
-        warning = (not self.reached) and self.wp_index < last and t_wo <= self.config.course_change_indication_s
+        warning = (not self.reached) and i < last and t_wo <= cfg.course_change_indication_s
+        lookahead = los_lookahead(xte, cfg.los_radius_m)
         return GuidanceOutput(
-            wp_index=self.wp_index, xte_m=err.xte_m, along_track_m=err.along_m, distance_to_wp_m=dist,
-            track_course_rad=err.track_course_rad,
-            psi_d_rad=los_heading(err.xte_m, err.track_course_rad, self.config.los_radius_m),
-            los_lookahead_m=los_lookahead(err.xte_m, self.config.los_radius_m), reached=self.reached,
+            wp_index=i, xte_m=xte, along_track_m=along, distance_to_wp_m=dist,
+            track_course_rad=course, psi_d_rad=los_heading(xte, course, cfg.los_radius_m, lookahead),
+            los_lookahead_m=lookahead, reached=self.reached,
             switched=switched, course_change_rad=dchi, wheel_over_distance_m=wod, time_to_wheel_over_s=t_wo,
             course_change_warning=warning)
 
