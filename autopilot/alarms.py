@@ -317,14 +317,15 @@ class AlertMachine:
                     text, detail = self.text[aid]
                     out.append(self._event(t, ALERTS[aid], state, text, detail, repeat=True))
         if self.backup_s is not None:
-            late = [aid for aid in self.waiting()
+            waiting = self.waiting()
+            late = [aid for aid in waiting
                     if self.state[aid] == ACTIVE_UNACKNOWLEDGED
                     and t - self.since[aid] >= self.backup_s - _TOLERANCE_S]
             if late and not self.condition.get(BACKUP_NAVIGATOR.id):
                 out.append(self.set(t, BACKUP_NAVIGATOR, True,
                                     f"{', '.join(late)} unacknowledged for {self.backup_s:.0f} s: "
                                     "calling the back-up navigator"))
-            elif not self.waiting() and self.condition.get(BACKUP_NAVIGATOR.id):
+            elif not waiting and self.condition.get(BACKUP_NAVIGATOR.id):
                 out.append(self.set(t, BACKUP_NAVIGATOR, False, "no alarm waits for an acknowledgement"))
         return out
 
@@ -475,24 +476,26 @@ class Supervisor:
         events: list = []
         self._monitor(t, heading_t, heading, heading_secondary, heading_secondary_t, events)
         heading_age = t - (t if heading_t is None else heading_t)
+        # the raised texts are made only when the alert is raised (`_change`), not every tick
         self._watch(HEADING_LOST, t, heading_age, self.heading_timeout_s,
-                    f"no heading for {heading_age:.1f} s: rudder midships, rpm held, standby",
+                    lambda: f"no heading for {heading_age:.1f} s: rudder midships, rpm held, standby",
                     "heading back: in standby until engaged again", events)
         fix_age = t - (t if fix_t is None else fix_t)
         self._watch(POSITION_LOST, t, fix_age, self.position_timeout_s,
-                    f"no position fix for {fix_age:.1f} s: dead reckoning from the last one "
+                    lambda: f"no position fix for {fix_age:.1f} s: dead reckoning from the last one "
                     "with the last speed and course over ground",
                     "position back: steering on the fixes again", events)
         if leg_t is not None:
             self._watch(PLOTTER_LOST, t, t - leg_t, self.plotter_timeout_s,
-                        f"no leg from the chart plotter for {t - leg_t:.1f} s: steering the last leg, "
+                        lambda: f"no leg from the chart plotter for {t - leg_t:.1f} s: steering the last leg, "
                         "then heading hold", "chart plotter back: engage NAV to follow its leg", events)
         return Supervision(heading_lost=self.active[HEADING_LOST.id], position_lost=self.active[POSITION_LOST.id],
                            plotter_lost=self.active[PLOTTER_LOST.id], events=tuple(events))
 
-    def _watch(self, spec: AlertSpec, t: float, age_s: float, timeout_s: float | None, raised: str, cleared: str,
+    def _watch(self, spec: AlertSpec, t: float, age_s: float, timeout_s: float | None, raised, cleared: str,
                events: list) -> None:
-        """`spec` active while something `age_s` old has passed `timeout_s`, with the detail said."""
+        """`spec` active while something `age_s` old has passed `timeout_s`, with the detail said
+        (`raised` a text or a function making it, as `_change` takes)."""
         lost = timed_out(age_s, timeout_s)
         self._change(spec, lost, t, raised if lost else cleared, events)
 

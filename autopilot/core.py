@@ -138,6 +138,19 @@ class Setpoints:
     route_len: int = 0  # waypoints in the active route (0: none)
 
 
+_new = object.__new__
+
+
+def frozen_record(cls, values: dict):
+    """An instance of the frozen dataclass `cls` with every field in `values` (a class without
+    `__post_init__` or default factories): the fields written at once rather than by the generated
+    `__init__`'s one `object.__setattr__` per field, an instance equal to `cls(**values)`. The tick
+    builds two of about twenty fields (`TrackFacts`, `Setpoints`)."""
+    obj = _new(cls)
+    obj.__dict__.update(values)
+    return obj
+
+
 def last_input_t(meas: Measurements) -> float:
     """The newest time anything came from the plant (heading, fix, rudder, shaft): the heading or the
     fix stamped None count as measured now."""
@@ -431,25 +444,26 @@ class Autopilot:
         heading_order = psi_d
         if psi_d is None:
             psi_d = g.psi_d_rad if g is not None else nav.heading_rad
-        alerts = sup.events + self._navigation_alerts() + self.supervisor.monitor(TrackFacts(
+        alerts = sup.events + self._navigation_alerts() + self.supervisor.monitor(frozen_record(TrackFacts, dict(
             t=nav.t, mode=mode, orders=orders and mode != STANDBY, heading_rad=nav.heading_rad,
             heading_order_rad=heading_order, xte_m=g.xte_m if g is not None else None,
             track_course_rad=g.track_course_rad if g is not None else None, sog_mps=nav.sog_mps,
             rudder_order_rad=rudder, rudder_rad=meas.rudder_rad, rudder_t=meas.rudder_t, rpm_order=rpm,
             rpm=meas.rpm, rpm_t=meas.rpm_t, wheel_over=g is not None and g.course_change_warning,
             leg_switched=g is not None and g.switched,
-            end_of_track=g is not None and g.reached, last_input_t=last_input_t(meas)))
-        return Setpoints(t=nav.t, rudder_order_rad=rudder, rpm_order=rpm,
-                         xte_m=g.xte_m if g is not None else 0.0, wp_index=g.wp_index if g is not None else 0,
-                         reached=g.reached if g is not None else False, psi_d_rad=psi_d,
-                         track_course_rad=g.track_course_rad if g is not None else nav.heading_rad,
-                         along_track_m=g.along_track_m if g is not None else 0.0,
-                         distance_to_wp_m=g.distance_to_wp_m if g is not None else 0.0,
-                         course_change_warning=g.course_change_warning if g is not None else False,
-                         time_to_wheel_over_s=g.time_to_wheel_over_s if g is not None else math.inf,
-                         heading_lost=sup.heading_lost, position_lost=sup.position_lost,
-                         plotter_lost=sup.plotter_lost,
-                         alerts=alerts,
-                         mode=mode, orders=orders, mode_events=self.modes.take_events(),
-                         set_heading_rad=self.modes.set_heading_rad if mode == HEADING else None,
-                         route_len=len(self.route) if self.route is not None else 0)
+            end_of_track=g is not None and g.reached, last_input_t=last_input_t(meas))))
+        return frozen_record(Setpoints, dict(t=nav.t, rudder_order_rad=rudder, rpm_order=rpm,
+                                             xte_m=g.xte_m if g is not None else 0.0,
+                                             wp_index=g.wp_index if g is not None else 0,
+                                             reached=g.reached if g is not None else False, psi_d_rad=psi_d,
+                                             track_course_rad=g.track_course_rad if g is not None else nav.heading_rad,
+                                             along_track_m=g.along_track_m if g is not None else 0.0,
+                                             distance_to_wp_m=g.distance_to_wp_m if g is not None else 0.0,
+                                             course_change_warning=g.course_change_warning if g is not None else False,
+                                             time_to_wheel_over_s=g.time_to_wheel_over_s if g is not None else math.inf,
+                                             heading_lost=sup.heading_lost, position_lost=sup.position_lost,
+                                             plotter_lost=sup.plotter_lost,
+                                             alerts=alerts,
+                                             mode=mode, orders=orders, mode_events=self.modes.take_events(),
+                                             set_heading_rad=self.modes.set_heading_rad if mode == HEADING else None,
+                                             route_len=len(self.route) if self.route is not None else 0))

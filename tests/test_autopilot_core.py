@@ -201,3 +201,22 @@ def test_a_jump_that_stays_is_accepted_after_the_reanchor_time():
     assert lost[0][0] == pytest.approx(4.0 + ap.config.position_timeout_s, abs=0.15)
     assert lost[1][0] == pytest.approx(15.0, abs=0.15)
     assert ap.nav.north_m == pytest.approx(100.0 + 7.0 * 29.9 + 2000.0, abs=1.0)
+
+
+def test_the_tick_records_are_the_dataclasses_their_init_would_build():
+    # Autopilot.step writes Setpoints and TrackFacts fields at once (core.frozen_record): every field
+    # set on the instance, equal to (and hashing as) what the dataclass's own __init__ builds
+    from autopilot.alarms import TrackFacts
+    from autopilot.core import Setpoints
+
+    seen = []
+    ap = Autopilot(config())
+    monitor = ap.supervisor.monitor
+    ap.supervisor.monitor = lambda facts: (seen.append(facts), monitor(facts))[1]
+    for k in range(3):
+        sp = ap.step(meas(float(k), 10.0 * k, 0.0, 26.0))
+        for record, cls in ((sp, Setpoints), (seen[-1], TrackFacts)):
+            names = {f.name for f in dataclasses.fields(cls)}
+            assert set(vars(record)) == names
+            rebuilt = cls(**{n: getattr(record, n) for n in names})
+            assert rebuilt == record and hash(rebuilt) == hash(record) and type(record) is cls
