@@ -3,9 +3,10 @@
 
 1. Lockstep over the wire on the seed route (scenarios/seed_route.toml, about 20 simulated minutes at
    dt 0.1 s, 10 Hz control): simulated time / wall time, with the wall time of the stepping loop alone
-   (the plant's loop, from its first tick to DONE) and of the whole run (process start-up, report);
+   (the plant's loop, from its first tick to DONE: `loop_wall_s` of plant_stats.json) and of the whole
+   run (process start-up, report), from a run without cost probes;
    per-tick cost split of each process (encode, send, receive = waiting for the other side, decode,
-   control, model, sensors, log), from both programs' ``--profile-costs``, in wall time and in CPU
+   control, model, sensors, log), from a second run with both programs' ``--profile-costs``, in wall time and in CPU
    time (what the phase cost the machine: on a shared machine the wall split also counts the time
    other programs held the CPU); beside it, in the same run, the floor under it: the raw loopback
    UDP round trip between two processes and the in-process loop (`hil run --in-process`: the same
@@ -155,31 +156,43 @@ def startup_figures() -> dict:
             "hil run": import_seconds("hil.bench.commands.run") + import_seconds("hil.bench.runner")}
 
 
-def lockstep_bench(out: pathlib.Path, extra: list[str], detail: bool) -> dict:
-    """One lockstep run of the seed route with `extra` flags for both programs; prints the split if `detail`."""
+def _lockstep_run(scenario, out: pathlib.Path, flags: list[str], stages: dict | None = None) -> tuple[dict, float]:
+    """One lockstep run of the seed route over the wire with `flags` for both programs: its metrics
+    and its wall time (seconds, start-up and report included)."""
     from hil.bench.runner import run_over_wire
-    from hil.wire.scenario import load_scenario
 
+    wall0 = time.perf_counter()
+    metrics = run_over_wire(scenario, SEED, mode="lockstep", speed=1.0, out_dir=out, progress=False,
+                            child_args={"plant-emulator": flags, "autopilot": flags}, timings=stages)
+    return metrics, time.perf_counter() - wall0
+
+
+def lockstep_bench(out: pathlib.Path, extra: list[str], detail: bool) -> dict:
+    """Lockstep runs of the seed route with `extra` flags for both programs: the speed figures from a
+    run as a user makes it (no cost probes: each ``--profile-costs`` lap reads the thread's CPU clock,
+    a system call), then, with `detail`, a second run with ``--profile-costs`` for the per-tick split."""
+    from hil.wire.scenario import load_scenario
     from hil.wire.timing import timing_summary
 
     scenario = load_scenario(SEED)
-    flags = ["--profile-costs"] + extra
     if detail:
         rtt = timing_summary(udp_round_trip())
         floor_s = in_process_floor(scenario)
         imports = startup_figures()
     stages: dict = {}
-    wall0 = time.perf_counter()
-    metrics = run_over_wire(scenario, SEED, mode="lockstep", speed=1.0, out_dir=out, progress=False,
-                            child_args={"plant-emulator": flags, "autopilot": flags}, timings=stages)
-    wall = time.perf_counter() - wall0
-    plant, ticks = per_tick(out / "plant_stats.json")
-    pilot, _ = per_tick(out / "autopilot_stats.json")
-    loop_wall = sum(plant.values()) * ticks / 1e6
+    metrics, wall = _lockstep_run(scenario, out, list(extra), stages)
+    plant_stats = json.loads((out / "plant_stats.json").read_text())
+    ticks = max(1, plant_stats["ticks"])
+    loop_wall = plant_stats["loop_wall_s"]
     sim = metrics["duration_s"]
     if detail:
-        plant_cpu, _ = per_tick(out / "plant_stats.json", "cost_cpu_ns")
-        pilot_cpu, _ = per_tick(out / "autopilot_stats.json", "cost_cpu_ns")
+        probed = out.with_name(out.name + "-costs")
+        _lockstep_run(scenario, probed, ["--profile-costs"] + list(extra))
+        plant, _ = per_tick(probed / "plant_stats.json")
+        pilot, _ = per_tick(probed / "autopilot_stats.json")
+        plant_cpu, _ = per_tick(probed / "plant_stats.json", "cost_cpu_ns")
+        pilot_cpu, _ = per_tick(probed / "autopilot_stats.json", "cost_cpu_ns")
+        probed_loop = json.loads((probed / "plant_stats.json").read_text())["loop_wall_s"]
         print(f"lockstep, seed route over the wire: {sim:.0f} s simulated, {ticks} ticks "
               f"(dt {scenario.dt_s} s, {scenario.control_rate_hz:g} Hz), reached={metrics['reached']}, "
               f"lockstep time-outs {metrics['lockstep_timeouts']}, flags: {' '.join(extra) or 'defaults'}")
@@ -200,6 +213,8 @@ def lockstep_bench(out: pathlib.Path, extra: list[str], detail: bool) -> dict:
               f"{rtt.p50_ms * 1000:.0f} us = {floor_tick * 1e6:.0f} us a tick -> {floor_x:.0f} x real time at best "
               f"(goal {GOAL_LOCKSTEP_X:g} x {'within' if floor_x >= GOAL_LOCKSTEP_X else 'BEYOND'} this machine's "
               f"reach); stepping loop at {sim / loop_wall / floor_x:.0%} of the floor")
+        print(f"  the split below, from a second run with --profile-costs (its probes cost time too: "
+              f"{probed_loop / ticks * 1e6:.0f} us per tick there)")
         phases = ["encode", "send", "receive", "decode", "control", "model", "sensors", "log", "other"]
         for title, rows in (("wall", (("plant-emulator", plant), ("autopilot", pilot))),
                             ("CPU", (("plant-emulator", plant_cpu), ("autopilot", pilot_cpu)))):

@@ -253,6 +253,7 @@ class PlantEmulator:
         self._rows_logged = 0  # --checkpoint: the rows already appended to states.csv
         self._states_file = None
         self._first_step = 0  # --resume: the step the run goes on from
+        self._loop_started = 0.0  # perf_counter at the stepping loop's start (stats: loop_wall_s)
         self._next_checkpoint_t = 0.0
         # realtime rehearsal (module doc): the last answer's frames and packet
         self._answer_frames: dict = {}
@@ -591,6 +592,7 @@ class PlantEmulator:
         step = first_step = self._first_step
         next_progress = sim.state.t
         self.costs.start()
+        self._loop_started = time.perf_counter()  # the stepping loop's wall time, for the stats only
         if not clock.lockstep:
             self.gc.start()
         prepared = None  # realtime: (step, readings, encoded tick) made ready before its instant
@@ -726,6 +728,7 @@ class PlantEmulator:
         stats = {"mode": self.clock.mode, "speed": None if self.clock.lockstep else self.clock.speed,
                  "steps": steps, "ticks": self.ticks_done, "orders": self.opt.orders,
                  "mission_complete": self.mission_complete, **{k: v for k, v in self.stats.items()},
+                 "loop_wall_s": round(time.perf_counter() - self._loop_started, 6) if self._loop_started else None,
                  "can_stats": dict(self.profile.stats), "alerts": self.alerts}
         if self.wire_faults:
             stats["injected"] = dict(self.wire_faults.injected)
