@@ -143,14 +143,17 @@ def wait_readable(fds, timeout: float | None, spin_polls: int = 0) -> list:
 
     `timeout` is clamped at 0: a caller that computed its wait from a deadline it has already missed
     (it runs late) polls once instead of failing (`select` refuses a negative time-out). None blocks."""
+    import os
     import select
 
     if timeout is not None and not timeout > 0:  # negative or NaN: poll
         timeout = 0.0
 
+    yield_cpu = os.sched_yield
     for _ in range(spin_polls):
         ready, _, _ = select.select(fds, [], [], 0.0)
         if ready:
             return ready
+        yield_cpu()  # a runnable program waiting for this CPU (the peer, on a loaded machine) runs now
     ready, _, _ = select.select(fds, [], [], timeout)
     return ready
