@@ -285,6 +285,7 @@ class AutopilotService:
         if self.clock.lockstep:
             node.after_round = self.lockstep_ticks
         self.node, self.profile, self.bus, self.mav = node, node.profile, node.bus, node.link
+        self.profile.keep_fields(("heading", "cog"))  # `_screen` checks their reference fields
         if self.opt.gcs_url:
             self.gcs = open_mavlink(self.opt.gcs_url, MAV_SYSTEM, AUTOPILOT_COMPONENT, signing_key=key,
                                     allow_unsigned=UNSIGNED_ALLOWED, link_id=1)
@@ -353,32 +354,57 @@ class AutopilotService:
 
     def send_setpoints(self, sp: Setpoints, t_usec: int) -> None:
         """Lockstep: extras, 127245, 129283, TSC1, NAV_CONTROLLER_OUTPUT, MISSION_CURRENT (on a change
-        and once a second) and HIL_ACTUATOR_CONTROLS last (the answer marker). Realtime: the orders
-        first (127245, TSC1, HIL_ACTUATOR_CONTROLS: latency counts there), telemetry and the
-        once-a-second extras after."""
-        cfg = self.config
+        and once a second) and HIL_ACTUATOR_CONTROLS last (the answer marker), each CAN frame sent as
+        soon as it is encoded (the plant, busy-polling, decodes one while the next is encoded).
+        Realtime: the orders first (127245, TSC1, HIL_ACTUATOR_CONTROLS: latency counts there),
+        telemetry and the once-a-second extras after."""
         self.costs.lap("other")
         t = t_usec * 1e-6
-        m = self.mav.mav
-        # no order (standby): HIL_ACTUATOR_CONTROLS disarmed, the CAN orders "not available" (the
-        # answer still goes out, so lockstep stays in step)
-        hac = self._actuator_controls(t, sp.rudder_order_rad, sp.rpm_order, armed=sp.orders,
-                                      lockstep=self.clock.lockstep)
-        rudder: list = []
-        rpm: list = []
-        self._encode_orders(sp.rudder_order_rad if sp.orders else None, sp.rpm_order if sp.orders else None,
-                            rudder, rpm)
-        if not self.clock.lockstep:  # realtime: the orders leave before any telemetry is encoded
-            orders = rudder + rpm
-            packed = [self.mav.pack(hac)]
-            self._hold_orders()
-            self.node.burst(orders, packed)
+        lockstep = self.clock.lockstep
         beat = t >= self.next_heartbeat_t
         if beat:
             self.next_heartbeat_t = t + 1.0
-        # NAV_CONTROLLER_OUTPUT every tick: the plant records its XTE (float32, unrounded) in states.csv;
-        # MISSION_CURRENT when it changes (a waypoint reached, the mission complete), else once a second
-        # with the HEARTBEAT: the plant keeps the last one, a ground station needs no more
+        # no order (standby): HIL_ACTUATOR_CONTROLS disarmed, the CAN orders "not available" (the
+        # answer still goes out, so lockstep stays in step)
+        rudder_order = sp.rudder_order_rad if sp.orders else None
+        rpm_order = sp.rpm_order if sp.orders else None
+        if lockstep:
+            track = self._track_frames(sp, t)
+            if beat or track:
+                self.send_extras(sp, t, beat, track)
+            orders = self.node.streaming()
+            self.node.encode({"rudder_order": rudder_order}, orders, limits=self._rudder_limit)
+            self._xte_frames(sp, t, orders)
+            self.node.encode({"rpm_order": rpm_order}, orders, destination=self.opt.engine_address)
+            hac = self._actuator_controls(t, sp.rudder_order_rad, sp.rpm_order, armed=sp.orders, lockstep=True)
+            self.node.burst([], [self.mav.pack(m) for m in self._telemetry(sp, beat)] + [self.mav.pack(hac)])
+        else:  # realtime: the orders leave before any telemetry is encoded
+            hac = self._actuator_controls(t, sp.rudder_order_rad, sp.rpm_order, armed=sp.orders, lockstep=False)
+            rudder: list = []
+            rpm: list = []
+            self._encode_orders(rudder_order, rpm_order, rudder, rpm)
+            packed = [self.mav.pack(hac)]
+            self._hold_orders()
+            self.node.burst(rudder + rpm, packed)
+            telemetry = self._telemetry(sp, beat)
+            self.costs.lap("encode")
+            xte: list = []
+            self._xte_frames(sp, t, xte)
+            track = self._track_frames(sp, t)
+            self.node.burst(xte, [self.mav.pack(m) for m in telemetry])
+            if beat or track:
+                self.send_extras(sp, t, beat, track)
+        if self._log is not None:
+            self._log.writerow([f"{t:.3f}", f"{math.degrees(sp.rudder_order_rad):.6g}", f"{sp.rpm_order:.6g}",
+                                f"{sp.xte_m:.6g}", sp.wp_index, f"{math.degrees(sp.psi_d_rad):.6g}", int(sp.reached)])
+            self.costs.lap("log")
+
+    def _telemetry(self, sp: Setpoints, beat: bool) -> list:
+        """NAV_CONTROLLER_OUTPUT every tick: the plant records its XTE (float32, unrounded) in
+        states.csv; MISSION_CURRENT when it changes (a waypoint reached, the mission complete), else
+        once a second with the HEARTBEAT (`beat`): the plant keeps the last one, a ground station
+        needs no more."""
+        m = self.mav.mav
         telemetry = [
             m.nav_controller_output_encode(0.0, 0.0, int(round(math.degrees(sp.psi_d_rad))) % 360,
                                            int(round(math.degrees(sp.track_course_rad))) % 360,
@@ -388,26 +414,20 @@ class AutopilotService:
         if beat or mission != self._mission_sent:
             telemetry.append(m.mission_current_encode(*mission, 0))
             self._mission_sent = mission
-        self.costs.lap("encode")
-        xte: list = []
-        self.node.heartbeat(t, xte)  # 126993 every 60 s, before TSC1 (the last CAN frame of an answer)
-        self.node.encode({"xte": sp.xte_m}, xte, t=t)  # 129283 and 127237 at their rates (--can-rate)
+        return telemetry
+
+    def _xte_frames(self, sp: Setpoints, t: float, out: list) -> None:
+        """126993 every 60 s (before TSC1, the last CAN frame of an answer), then 129283 at its rate
+        (``--can-rate``), appended to `out`."""
+        self.node.heartbeat(t, out)
+        self.node.encode({"xte": sp.xte_m}, out, t=t)
+
+    def _track_frames(self, sp: Setpoints, t: float) -> list:
+        """127237 Heading/Track Control when due (1 Hz by default)."""
         track: list = []
-        self.node.encode({"heading_to_steer": wrap_2pi(sp.psi_d_rad),
-                          "track_course": wrap_2pi(sp.track_course_rad),
-                          "rudder_limit": cfg.rudder_limit_rad}, track, t=t, limits=self._rudder_limit)
-        if self.clock.lockstep:
-            if beat or track:
-                self.send_extras(sp, t, beat, track)
-            self.node.burst(rudder + xte + rpm, [self.mav.pack(m) for m in telemetry] + [self.mav.pack(hac)])
-        else:
-            self.node.burst(xte, [self.mav.pack(m) for m in telemetry])
-            if beat or track:
-                self.send_extras(sp, t, beat, track)
-        if self._log is not None:
-            self._log.writerow([f"{t:.3f}", f"{math.degrees(sp.rudder_order_rad):.6g}", f"{sp.rpm_order:.6g}",
-                                f"{sp.xte_m:.6g}", sp.wp_index, f"{math.degrees(sp.psi_d_rad):.6g}", int(sp.reached)])
-            self.costs.lap("log")
+        self.node.encode({"heading_to_steer": wrap_2pi(sp.psi_d_rad), "track_course": wrap_2pi(sp.track_course_rad),
+                          "rudder_limit": self.config.rudder_limit_rad}, track, t=t, limits=self._rudder_limit)
+        return track
 
     def _mission_seq(self, sp: Setpoints) -> int:
         """MISSION_CURRENT's seq: the mission item of the waypoint steered to (= the waypoint index for
@@ -834,7 +854,9 @@ class AutopilotService:
         values = decoded.values
         if not policy.configured and not ("heading" in values or "cog" in values):
             return values
-        fields = self.profile.decode_fields(frame) if ("heading" in values or "cog" in values) else None
+        fields = None
+        if "heading" in values or "cog" in values:  # decoded with the frame (`keep_fields` at open)
+            fields = decoded.fields if decoded.fields is not None else self.profile.decode_fields(frame)
         names = {a: n.to_int() for a, n in self.node.peers.items()} if policy.uses_names else None
         screened = policy.screen(decoded.source, values, fields, names)
         for quantity, reason in screened.refused:

@@ -108,7 +108,8 @@ from hil.wire.codecs import mavlink as mav
 from hil.wire.errors import UserError
 from hil.wire.links import UNSIGNED_ALLOWED
 from hil.wire.node import (AUTOPILOT_ADDRESS, ENGINE_ADDRESS, PLANT_ADDRESS, PLANT_COMPONENT, PLANT_DEVICES,
-                           PLANT_SCHEDULED_PGNS, WireNode, pgn_schedule, plant_device_addresses)
+                           PLANT_SCHEDULED_PGNS, StreamedFrames, WireNode, pgn_schedule,
+                           plant_device_addresses)
 from hil.wire.process import PhaseTimer, spin_polls_for
 from hil.wire.logs import CandumpWriter, TlogWriter
 from hil.wire.records import append_states_csv, read_states_csv, write_states_csv
@@ -372,6 +373,10 @@ class PlantEmulator:
             if packets or not frames:
                 packets = self.wire_faults.mavlink(t, packets)
         self.node.burst(frames, [buf for _msg, buf in packets])
+        self._record_sent(frames, packets, t)
+
+    def _record_sent(self, frames: list, packets: list, t: float) -> None:
+        """Count and queue for the logs what went on the wire at `t`."""
         self.stats["can_sent"] += len(frames)
         self._log.extend((frame, t) for frame in frames)
         self._log.extend((msg, t) for msg, _buf in packets)
@@ -392,8 +397,11 @@ class PlantEmulator:
         self.costs.lap("log")
 
     def encode_tick(self, readings, t: float) -> tuple[list, list, list]:
-        """The readings at `t` encoded, nothing sent: (heading frames, other CAN frames, MAVLink
-        packets). The heading frames are 127251 rate of turn and 127250 heading."""
+        """The readings at `t` encoded: (heading frames, other CAN frames, MAVLink packets). The
+        heading frames are 127251 rate of turn and 127250 heading. Nothing is sent, except in
+        lockstep without wire faults: there the CAN frames go out as they are encoded, in the
+        lockstep order (the heading last), and come back as one `StreamedFrames` list, the heading
+        frames' list empty (`publish` then sends the MAVLink packets only)."""
         by = {r.sensor: r.values for r in readings}
         self.costs.lap("other")
         gnss_latlon = None
@@ -401,8 +409,10 @@ class PlantEmulator:
             g = by["gnss"]
             gnss_latlon = self._geodetic(g["north_m"], g["east_m"])
             self._last_gnss = (gnss_latlon, g)
-        heading_frames: list = []
-        frames: list = []
+        if self.clock.lockstep and not self.wire_faults:
+            frames = heading_frames = self.node.streaming()
+        else:
+            heading_frames, frames = [], []
         packets: list = []
         encode, devices = self.node.encode, self.devices  # each reading from the device that makes it
         self.node.heartbeat(t, frames)  # 126993 of each device, every 60 s
@@ -414,14 +424,14 @@ class PlantEmulator:
             g = by["gnss"]
             encode({"lat": gnss_latlon[0], "lon": gnss_latlon[1]}, frames, t=t, device=devices["gnss"])
             encode({"cog": g["cog_rad"], "sog": g["sog_mps"]}, frames, t=t, device=devices["gnss"])
-        if "heading" in by:
-            h = by["heading"]
-            encode({"yaw_rate": h["yaw_rate_radps"]}, heading_frames, t=t, device=devices["gyro"])
-            encode({"heading": h["heading_rad"]}, heading_frames, t=t, device=devices["gyro"])
         if "compass" in by:  # magnetic, with its deviation and variation (a receiver adds both back)
             c = by["compass"]
             encode({"heading": c["heading_rad"]}, frames, t=t, device=devices["compass"],
                    fields={"Reference": 1, "Deviation": c["deviation_rad"], "Variation": c["variation_rad"]})
+        if "heading" in by:
+            h = by["heading"]
+            encode({"yaw_rate": h["yaw_rate_radps"]}, heading_frames, t=t, device=devices["gyro"])
+            encode({"heading": h["heading_rad"]}, heading_frames, t=t, device=devices["gyro"])
         mav_sensors = self.opt.source != "nmea2000"  # else nobody reads HIL_GPS and RAW_RPM: not encoded
         if mav_sensors and "shaft" in by:
             self._pack_mav(mav.raw_rpm(mav.ShaftSpeed(rpm=by["shaft"]["rpm"])), packets)
@@ -437,6 +447,8 @@ class PlantEmulator:
                 t=t, heading_rad=h["heading_rad"], yaw_rate_radps=h["yaw_rate_radps"], lat_deg=lat, lon_deg=lon,
                 vn=g["vn_mps"], ve=g["ve_mps"], speed_through_water=self.sim.state.speed_through_water)), packets)
         self.costs.lap("encode")
+        if isinstance(frames, StreamedFrames):
+            return [], frames, packets
         return heading_frames, frames, packets
 
     def publish(self, encoded: tuple[list, list, list], t: float) -> None:
@@ -446,7 +458,9 @@ class PlantEmulator:
         once, as on a real bus where the gyro does not wait for the GNSS), then the other CAN
         frames, then MAVLink."""
         heading_frames, frames, packets = encoded
-        if self.clock.lockstep:
+        if isinstance(frames, StreamedFrames):  # lockstep: sent already, as they were encoded
+            self._record_sent(frames, [], t)
+        elif self.clock.lockstep:
             self._send_burst(frames + heading_frames, [], t)  # CAN out first: an NMEA 2000 autopilot can start on the heading
         else:
             self._send_burst(heading_frames, [], t)

@@ -16,8 +16,10 @@ A `WireNode` owns a program's CAN bus, its MAVLink endpoint and its CAN profile,
   program asks for (its tick source first), round after round until both sockets are empty;
 - send: `encode` puts values on frames from our address, each PGN at most at its rate
   (`PgnSchedule`: the NMEA 2000 default transmission rates, `DEFAULT_PGN_RATES_HZ`, or the
-  program's ``--can-rate PGN=HZ``); `burst` sends CAN frames back to back, then the MAVLink packets as one UDP datagram, so
-  the peer wakes once per burst;
+  program's ``--can-rate PGN=HZ``); `burst` sends CAN frames back to back, then the MAVLink packets
+  as one UDP datagram, so a sleeping peer wakes once per burst (realtime); `streaming` gives a frame
+  list that sends each frame as it is encoded, so a busy-polling peer (lockstep) decodes one while
+  the next is encoded;
 - close (`close`): best effort, every part closed whatever the others do, and a stop request
   (`hil.wire.process.StopRequested`) that lands meanwhile raised again after, never swallowed;
 - the realtime rehearsal (cache warming, docs/bench.md): `rehearsal(options)` is the guard around
@@ -214,6 +216,28 @@ def plant_device_addresses(overrides: dict | None = None) -> dict[str, int]:
                             "another (--address, --engine-address, --device-address KEY=ADDR)")
         seen[address] = key
     return addresses
+
+
+class StreamedFrames(list):
+    """A list of CAN frames that sends each one the moment it is added (`WireNode.streaming`); the
+    list keeps them, for the program's log and counters. The cost probes count the sending as
+    ``send``, as `WireNode.burst` does."""
+
+    def __init__(self, send: Callable[[can.Message], None], costs: PhaseTimer):
+        super().__init__()
+        self._send, self._costs = send, costs
+
+    def extend(self, frames) -> None:
+        frames = list(frames)
+        if frames:
+            self._costs.lap("encode")
+            for frame in frames:
+                self._send(frame)
+            self._costs.lap("send")
+            super().extend(frames)
+
+    def append(self, frame: can.Message) -> None:
+        self.extend((frame,))
 
 
 class WireNode:
@@ -431,6 +455,12 @@ class WireNode:
     def pack(self, msg) -> bytes:
         """`msg` packed by our MAVLink endpoint (ids, sequence, signing), for `burst`."""
         return self.link.pack(msg)
+
+    def streaming(self) -> "StreamedFrames":
+        """A frame list for `encode` and `heartbeat` whose frames go on the bus as they are appended
+        (lockstep: the peer, busy-polling, decodes one frame while the next is encoded, instead of
+        waiting for the whole tick to be encoded first)."""
+        return StreamedFrames(self.bus.send, self.costs)
 
     def burst(self, frames: list, packets: list[bytes]) -> None:
         """Send encoded CAN frames back to back, then the MAVLink packets as one UDP datagram: the
