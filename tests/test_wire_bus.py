@@ -88,6 +88,34 @@ def test_udp_multicast_drops_own_frames_only(kernel_filter):
         b.shutdown()
 
 
+def test_a_poll_reads_waiting_frames_in_order_with_their_kernel_stamps():
+    """recv(0.0) on udp_multicast reads the socket at once (no select first): the frames waiting, in
+    the order sent, each stamped by the kernel on arrival; None when nothing waits."""
+    port = random_port()
+    a, b = hbus.open_bus(f"udp_multicast:{port}"), hbus.open_bus(f"udp_multicast:{port}")
+    try:
+        assert b._poll_direct  # Linux: python-can asks the kernel for SO_TIMESTAMPNS stamps
+        assert b.recv(0.0) is None
+        before = time.time()
+        for i in range(5):
+            a.send(can.Message(arbitration_id=0x100 + i, is_extended_id=False, data=bytes([i] * 8)))
+        after = time.time()
+        got = []
+        deadline = time.monotonic() + 2.0
+        while len(got) < 5 and time.monotonic() < deadline:
+            frame = b.recv(0.0)
+            if frame is not None:
+                got.append(frame)
+        assert [f.arbitration_id for f in got] == [0x100 + i for i in range(5)]
+        assert [bytes(f.data) for f in got] == [bytes([i] * 8) for i in range(5)]
+        stamps = [f.timestamp for f in got]
+        assert stamps == sorted(stamps) and before - 0.001 <= stamps[0] and stamps[-1] <= after + 0.5
+        assert b.recv(0.0) is None
+    finally:
+        a.shutdown()
+        b.shutdown()
+
+
 def test_udp_multicast_talks_with_plain_python_can_programs():
     # a python-can program of the user's (can.viewer, a script) on the same group sends from the
     # group's port: the kernel filter must not drop it, and it must hear us

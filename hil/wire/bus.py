@@ -102,6 +102,9 @@ class EchoFreeUdpMulticastBus(UdpMulticastBus):
         self.own_frames_dropped = 0
         self._tx: socket.socket | None = None
         self.echo_filter = "kernel" if kernel_echo_filter and self._attach_echo_filter() else "userspace"
+        # a poll reads the socket at once where python-can stamps datagrams from the kernel (Linux)
+        self._poll_direct = bool(getattr(self._multicast, "timestamp_nanosecond", False)
+                                 and hasattr(getattr(self._multicast, "_socket", None), "recvmsg"))
 
     def _attach_echo_filter(self) -> bool:
         """Open the sending socket and filter its port out of the receiving one; False (nothing
@@ -173,8 +176,28 @@ class EchoFreeUdpMulticastBus(UdpMulticastBus):
             self._sent.get(data)
         unpack_message(data, replace={"timestamp": 0.0}, check=True)
 
+    def _read_now(self):
+        """(datagram, sender, kernel receive stamp) waiting on the socket, or None: one non-blocking
+        ``recvmsg`` with the stamp python-can's own receive asks for (SO_TIMESTAMPNS), without the
+        ``select`` python-can makes first, which a poll (time-out 0) does not need."""
+        multicast = self._multicast
+        try:
+            data, ancillary, _flags, sender = multicast._socket.recvmsg(
+                multicast.max_buffer, multicast.received_ancillary_buffer_size, socket.MSG_DONTWAIT)
+        except (BlockingIOError, InterruptedError):
+            return None
+        except OSError as exc:
+            raise can.CanOperationError(f"udp_multicast: receiving failed ({exc})") from exc
+        if len(ancillary) != 1:
+            raise can.CanOperationError("udp_multicast: a datagram without its receive time stamp")
+        seconds, nanoseconds = struct.unpack(multicast.received_timestamp_struct, ancillary[0][2])
+        return data, sender, seconds + nanoseconds * 1.0e-9
+
     def _recv_internal(self, timeout):
-        result = self._multicast.recv(timeout)
+        if timeout == 0 and self._poll_direct:
+            result = self._read_now()
+        else:
+            result = self._multicast.recv(timeout)
         if not result:
             return None, False
         data, _, timestamp = result
