@@ -168,3 +168,35 @@ def test_nonfinite_still_refused_when_compiled():
     with pytest.raises(CodecError):
         on.encode({"heading": float("nan")}, source_address=1)
     assert set(on.semantic_signals) <= set(SEMANTIC_SIGNALS)
+
+
+_KEEPING = {name: CanProfile.load(name) for name in PROFILES}
+for _p in _KEEPING.values():
+    _p.keep_fields(_p.semantic_signals)  # every message that carries a signal decodes with its fields
+
+
+@pytest.mark.parametrize("name", PROFILES)
+@SETTINGS
+@given(data=st.data())
+def test_fields_decoded_with_the_frame_are_decode_fields(name, data):
+    """`keep_fields`: the fields a frame brings along are `decode_fields`' (None where it gives None:
+    a short or fast-packet frame), and the values are those of a profile that does not keep them."""
+    keeping, plain = _KEEPING[name], _pair(name)[0]
+    spec = data.draw(st.sampled_from(sorted(keeping._specs)))
+    info = keeping.message_info(spec)
+    length = min(info["length"], 8)
+    payload = data.draw(st.binary(min_size=max(0, length - 3), max_size=length))
+    if info["pgn"] is None:
+        msg = can.Message(arbitration_id=info["frame_id"], is_extended_id=False, data=payload)
+    else:
+        msg = can.Message(arbitration_id=info["frame_id"], is_extended_id=True, data=payload)
+    keeping.assembler = n2k.FastPacketAssembler()
+    got, want = keeping.decode_frame(msg), plain.decode_frame(msg)
+    assert (got is None) == (want is None)
+    if got is not None:
+        assert got.values == want.values and want.fields is None
+        kept = any(spec in keeping.messages_for(s) for s in keeping.semantic_signals)
+        if info["fast_packet"] or len(payload) != info["length"] or not kept:
+            assert got.fields is None
+        else:
+            assert got.fields == keeping.decode_fields(msg) and got.fields is not None

@@ -167,6 +167,9 @@ class DecodedFrame:
     destination: int | None
     priority: int | None
     values: dict[str, float | None]
+    # every DBC field as `CanProfile.decode_fields` gives it, for the messages named by
+    # `CanProfile.keep_fields` (a receiver that checks reference fields), else None
+    fields: dict[str, float | None] | None = None
 
 
 def _field_facts(sig) -> _Field:
@@ -371,6 +374,7 @@ class CanProfile:
         self._plans: dict[tuple, tuple] = {}
         self._ids: dict[tuple, int] = {}
         self._rx_ids: dict[int, tuple] = {}  # decode: 29-bit id of a known PGN -> (its spec, its CanId)
+        self._full_fields: frozenset = frozenset()  # keep_fields: messages decoded with all their fields
 
     # ------------------------------------------------------------------------------------- loading
     @classmethod
@@ -517,6 +521,12 @@ class CanProfile:
     def semantic_signals(self) -> list[str]:
         """The semantic signals this profile maps."""
         return sorted(self.signal_maps)
+
+    def keep_fields(self, semantics: Iterable[str]) -> None:
+        """From now on, frames of the messages carrying `semantics` decode with all their DBC fields
+        (`DecodedFrame.fields`, as `decode_fields` gives them) from the same unpacking: a receiver
+        that checks a heading's or a course's reference field needs no second decode."""
+        self._full_fields = frozenset(m for semantic in semantics for m in self.messages_for(semantic))
 
     def messages_for(self, semantic: str) -> list[str]:
         """DBC message names that carry `semantic` in this profile."""
@@ -750,6 +760,7 @@ class CanProfile:
             return None
         data = bytes(msg.data)
         length = spec.dbc_message.length
+        whole = not spec.fast_packet and len(data) == length and spec.dbc_message.name in self._full_fields
         if spec.fast_packet:
             payload = self.assembler.feed(cid.source, cid.pgn, data, now=msg.timestamp or None)
             if payload is None:
@@ -766,15 +777,32 @@ class CanProfile:
             self.stats["short_frame_padded"] += 1
             data = data.ljust(length, b"\xff")
         values: dict[str, float | None] = {}
-        for (smap, f), r in zip(spec.map_fields, spec.layout.unpack(data)):
+        fields = None
+        if whole:  # all fields from one unpacking: `decode_fields`' values, and the mapped ones
+            raw = spec.layout.unpack_all(data)
+            fields = self._physical_fields(spec, raw)
+            codes = [raw[smap.signal] for smap, _f in spec.map_fields]
+        else:
+            codes = spec.layout.unpack(data)
+        for (smap, f), r in zip(spec.map_fields, codes):
             if r < f.raw_min or r > f.raw_max:
                 values[smap.semantic] = None
                 continue
             value = ((r * f.scale + f.offset) - smap.offset) / smap.gain  # = _from_raw
             values[smap.semantic] = value if smap.wrap is None else _wrap(value, smap.wrap)
         if cid is None:
-            return DecodedFrame(spec.dbc_message.name, None, None, None, None, values)
-        return DecodedFrame(spec.dbc_message.name, cid.pgn, cid.source, cid.destination, cid.priority, values)
+            return DecodedFrame(spec.dbc_message.name, None, None, None, None, values, fields)
+        return DecodedFrame(spec.dbc_message.name, cid.pgn, cid.source, cid.destination, cid.priority, values, fields)
+
+    @staticmethod
+    def _physical_fields(spec: _MessageSpec, raw: Mapping[str, int]) -> dict[str, float | None]:
+        """Each DBC field of `spec` as a physical value from its raw code (not available or out of
+        its valid range: None)."""
+        out = {}
+        for name, f in spec.fields.items():
+            r = raw[name]
+            out[name] = None if r < f.raw_min or r > f.raw_max else r * f.scale + f.offset
+        return out
 
     @staticmethod
     def _fits(spec: _MessageSpec, nbytes: int) -> bool:
@@ -801,12 +829,7 @@ class CanProfile:
                 spec = self._by_std_id.get(msg.arbitration_id)
             if spec is None or spec.fast_packet or len(msg.data) != spec.dbc_message.length:
                 return None
-            raw = spec.layout.unpack_all(bytes(msg.data))
-            out = {}
-            for name, f in spec.fields.items():
-                r = raw[name]
-                out[name] = None if r < f.raw_min or r > f.raw_max else r * f.scale + f.offset
-            return out
+            return self._physical_fields(spec, spec.layout.unpack_all(bytes(msg.data)))
         except Exception:
             return None
 
