@@ -144,20 +144,25 @@ def test_profile_encode_decode_identical_with_compiler_on_and_off(name, data):
     assert on.stats == off.stats
 
 
+def _any_frame(profile, spec, data, any_source: bool) -> can.Message:
+    """A frame with the id of message `spec` (from any source, or the DBC's) and random payload
+    bytes, up to three short of the message's length (a single frame's at most)."""
+    info = profile.message_info(spec)
+    length = min(info["length"], 8)
+    payload = data.draw(st.binary(min_size=max(0, length - 3), max_size=length))
+    if info["pgn"] is None:
+        return can.Message(arbitration_id=info["frame_id"], is_extended_id=False, data=payload)
+    frame_id = (info["frame_id"] & ~0xFF) | data.draw(st.integers(0, 255)) if any_source else info["frame_id"]
+    return can.Message(arbitration_id=frame_id, is_extended_id=True, data=payload)
+
+
 @pytest.mark.parametrize("name", PROFILES)
 @SETTINGS
 @given(data=st.data())
 def test_profile_decodes_any_frame_identically_with_compiler_on_and_off(name, data):
     on, off = _pair(name)
     spec = data.draw(st.sampled_from(sorted(on._specs)))
-    info = on.message_info(spec)
-    length = min(info["length"], 8)
-    payload = data.draw(st.binary(min_size=max(0, length - 3), max_size=length))
-    if info["pgn"] is None:
-        msg = can.Message(arbitration_id=info["frame_id"], is_extended_id=False, data=payload)
-    else:
-        msg = can.Message(arbitration_id=(info["frame_id"] & ~0xFF) | data.draw(st.integers(0, 255)),
-                          is_extended_id=True, data=payload)
+    msg = _any_frame(on, spec, data, any_source=True)
     assert on.decode_frame(msg) == off.decode_frame(msg)
     assert on.decode_fields(msg) == off.decode_fields(msg)
     assert on.stats == off.stats
@@ -184,12 +189,8 @@ def test_fields_decoded_with_the_frame_are_decode_fields(name, data):
     keeping, plain = _KEEPING[name], _pair(name)[0]
     spec = data.draw(st.sampled_from(sorted(keeping._specs)))
     info = keeping.message_info(spec)
-    length = min(info["length"], 8)
-    payload = data.draw(st.binary(min_size=max(0, length - 3), max_size=length))
-    if info["pgn"] is None:
-        msg = can.Message(arbitration_id=info["frame_id"], is_extended_id=False, data=payload)
-    else:
-        msg = can.Message(arbitration_id=info["frame_id"], is_extended_id=True, data=payload)
+    msg = _any_frame(keeping, spec, data, any_source=False)
+    payload = bytes(msg.data)
     keeping.assembler = n2k.FastPacketAssembler()
     got, want = keeping.decode_frame(msg), plain.decode_frame(msg)
     assert (got is None) == (want is None)
