@@ -1,5 +1,5 @@
 """The wire node both programs stand on (`hil.wire.node.WireNode`): address claim and ISO request
-answers, decoding with a source filter, the drain loop (BAD_DATA counted), the burst, a close that
+answers, decoding with a source filter, the drain loop (BAD_DATA counted), the burst, frames streamed as encoded, a close that
 never swallows a stop request, and an address contention resolved between two processes."""
 
 import json
@@ -126,6 +126,23 @@ def test_burst_sends_the_frames_then_one_datagram(wire):
     assert [m.arbitration_id for m in recv_all(other)] == [f.arbitration_id for f in frames]
     data, _ = peer.conn.port.recvfrom(65536)  # one datagram holds all three
     assert [m.frequency for m in mv.MavlinkCodec(1, AUTOPILOT_COMPONENT).parse(data)] == [1.0, 2.0, 3.0]
+
+
+def test_streamed_frames_go_out_as_they_are_encoded(wire):
+    """`streaming`: each frame is on the bus the moment `encode` appends it (the peer can read it
+    before the next is encoded), in order, and the list keeps them for the program's log."""
+    node, other, _peer = wire
+    node.start()
+    recv_all(other, 0.1)  # the node's address claim
+    out = node.streaming()
+    node.encode({"rudder_position": 0.1}, out)
+    first = other.recv(timeout=1.0)  # already sent: nothing else has been encoded yet
+    assert first is not None and bytes(first.data) == bytes(out[0].data)
+    node.encode({"heading": 1.0}, out)
+    node.encode({"yaw_rate": 0.01}, out)
+    later = recv_all(other)
+    assert [m.arbitration_id for m in [first] + later] == [f.arbitration_id for f in out]
+    assert len(out) == 3 and isinstance(out, list)
 
 
 def test_close_closes_everything_and_raises_a_stop_that_landed_meanwhile(wire):
