@@ -156,6 +156,41 @@ def startup_figures() -> dict:
             "hil run": import_seconds("hil.bench.commands.run") + import_seconds("hil.bench.runner")}
 
 
+def wire_unit_costs(n: int = 3000) -> dict:
+    """Hot costs (us) of the wire's units in this process: one CAN frame sent and received between
+    two python-can udp_multicast buses (python-can's packing, two system calls, its unpacking), and
+    one MAVLink message packed and parsed by pymavlink (HIL_ACTUATOR_CONTROLS, the answer marker).
+    Hot, in a loop: a lower bound on what the same work costs inside a tick."""
+    import can
+
+    from hil.wire.bus import open_bus
+    from hil.wire.codecs import mavlink as mv
+    from hil.wire.node import AUTOPILOT_COMPONENT, PLANT_COMPONENT
+
+    port = 40000 + os.getpid() % 8000
+    a, b = open_bus(f"udp_multicast:{port}"), open_bus(f"udp_multicast:{port}")
+    try:
+        frame = can.Message(arbitration_id=0x09F11210, is_extended_id=True, data=bytes(8))
+        got, t0 = 0, time.perf_counter()
+        for _ in range(n):
+            a.send(frame)
+            while b.recv(0.0) is None:
+                pass
+            got += 1
+        can_us = (time.perf_counter() - t0) / got * 1e6
+    finally:
+        a.shutdown()
+        b.shutdown()
+    pilot, plant = mv.MavlinkCodec(1, AUTOPILOT_COMPONENT), mv.MavlinkCodec(1, PLANT_COMPONENT)
+    t0 = time.perf_counter()
+    for i in range(n):
+        packet = pilot.pack(mv.hil_actuator_controls(mv.ActuatorOrders(t=i * 0.1, rudder_order_rad=0.1, rpm_order=80.0,
+                                                                        armed=True, lockstep=True), 0.61, 120.0))
+        plant.parse(packet)
+    mav_us = (time.perf_counter() - t0) / n * 1e6
+    return {"can_frame_us": can_us, "mavlink_message_us": mav_us}
+
+
 def _lockstep_run(scenario, out: pathlib.Path, flags: list[str], stages: dict | None = None) -> tuple[dict, float]:
     """One lockstep run of the seed route over the wire with `flags` for both programs: its metrics
     and its wall time (seconds, start-up and report included)."""
@@ -179,6 +214,7 @@ def lockstep_bench(out: pathlib.Path, extra: list[str], detail: bool) -> dict:
         rtt = timing_summary(udp_round_trip())
         floor_s = in_process_floor(scenario)
         imports = startup_figures()
+        units = wire_unit_costs()
     stages: dict = {}
     metrics, wall = _lockstep_run(scenario, out, list(extra), stages)
     plant_stats = json.loads((out / "plant_stats.json").read_text())
@@ -207,12 +243,24 @@ def lockstep_bench(out: pathlib.Path, extra: list[str], detail: bool) -> dict:
         # one loopback round trip (the plant's tick out, the answer back), each measured in this run
         floor_tick = floor_s / ticks + rtt.p50_ms / 1000.0
         floor_x = sim / (floor_tick * ticks)
+        # the wire's own units a tick carries, at their hot cost: what no lockstep tick over this
+        # wire can go below, however lean the programs (frames and messages both ways)
+        frames = (plant_stats["can_sent"] + plant_stats["can_received"]) / ticks
+        messages = (plant_stats["mav_sent"] + plant_stats["mav_received"]) / ticks
+        traffic_tick = floor_tick + (frames * units["can_frame_us"] + messages * units["mavlink_message_us"]) / 1e6
+        traffic_x = sim / (traffic_tick * ticks)
         print(f"  goals: stepping loop {verdict(sim / loop_wall, GOAL_LOCKSTEP_X, True)}, "
               f"whole run {verdict(sim / wall, GOAL_LOCKSTEP_WHOLE_X, True)}")
         print(f"  floor here: in-process {floor_s / ticks * 1e6:.0f} us + loopback round trip p50 "
               f"{rtt.p50_ms * 1000:.0f} us = {floor_tick * 1e6:.0f} us a tick -> {floor_x:.0f} x real time at best "
               f"(goal {GOAL_LOCKSTEP_X:g} x {'within' if floor_x >= GOAL_LOCKSTEP_X else 'BEYOND'} this machine's "
               f"reach); stepping loop at {sim / loop_wall / floor_x:.0%} of the floor")
+        print(f"  floor with the tick's traffic: + {frames:.1f} CAN frames x {units['can_frame_us']:.1f} us "
+              f"(udp_multicast send + receive, hot) + {messages:.1f} MAVLink messages x "
+              f"{units['mavlink_message_us']:.1f} us (pymavlink pack + parse, hot) = {traffic_tick * 1e6:.0f} us a tick "
+              f"-> {traffic_x:.0f} x real time at best (goal {GOAL_LOCKSTEP_X:g} x "
+              f"{'within' if traffic_x >= GOAL_LOCKSTEP_X else 'BEYOND'} reach with this traffic); stepping loop at "
+              f"{sim / loop_wall / traffic_x:.0%} of it")
         print(f"  the split below, from a second run with --profile-costs (its probes cost time too: "
               f"{probed_loop / ticks * 1e6:.0f} us per tick there)")
         phases = ["encode", "send", "receive", "decode", "control", "model", "sensors", "log", "other"]

@@ -378,6 +378,7 @@ class PlantEmulator:
     def _record_sent(self, frames: list, packets: list, t: float) -> None:
         """Count and queue for the logs what went on the wire at `t`."""
         self.stats["can_sent"] += len(frames)
+        self.stats["mav_sent"] += len(packets)
         self._log.extend((frame, t) for frame in frames)
         self._log.extend((msg, t) for msg, _buf in packets)
 
