@@ -472,6 +472,8 @@ _FLOOR = {"position_m": 0.01, "sog_mps": 0.002, "cog_rad": math.radians(0.005), 
           "yaw_rate_radps": math.radians(0.0001)}
 _WAVE_PERIOD_BOUNDS_S = (3.0, 30.0)  # encounter periods the tracker may settle on
 _TURN_ACCEL_FACTOR = 1.0
+_EYE2 = np.eye(2)
+_EYE2.flags.writeable = False
 _N = 0, 1  # state indices: north, east
 _U, _VG = 2, 3  # ground velocity along and across (+ starboard) the heading
 _PSI, _R, _PSIW, _RW = 4, 5, 6, 7  # + the wave-frequency heading and its rate
@@ -494,6 +496,8 @@ class NavigationFilter:
         self._nomoto = c.nomoto_k_per_s > 0 and c.nomoto_t_s > 0
         self.dim = (8 if c.wave_filter else 6) + (1 if self._nomoto else 0)
         self._b = self.dim - 1  # the rudder offset's index (with the rudder model)
+        self._eye = np.eye(self.dim)  # copied for each prediction's transition matrix, not built again
+        self._eye.flags.writeable = False
         self._sig = {"position_m": max(c.gnss_position_noise_m, _FLOOR["position_m"]),
                      "sog_mps": max(c.gnss_sog_noise_mps, _FLOOR["sog_mps"]),
                      "cog_rad": max(math.radians(c.gnss_cog_noise_deg), _FLOOR["cog_rad"]),
@@ -572,7 +576,7 @@ class NavigationFilter:
         r = float(x[_R])
         speed = math.hypot(float(x[_U]), float(x[_VG]))
         rot = _rotation(float(x[_PSI]) + 0.5 * r * dt)  # mid-interval heading
-        f = np.eye(self.dim)
+        f = self._eye.copy()
         f[0:2, 2:4] = rot * dt
         f[_PSI, _R] = dt
         # the ground velocity in the heading frame changes slowly on a straight run; in a turn the
@@ -582,9 +586,9 @@ class NavigationFilter:
         sa_along, sa_across = c.accel_noise_mps2 + turning, c.drift_noise_mps2 + turning
         g = np.zeros((4, 2))
         g[0:2, :] = rot * (0.5 * dt * dt)
-        g[2:4, :] = np.eye(2) * dt
+        g[2:4, :] = _EYE2 * dt
         q = np.zeros((self.dim, self.dim))
-        q[0:4, 0:4] = g @ np.diag([sa_along ** 2, sa_across ** 2]) @ g.T
+        q[0:4, 0:4] = g @ np.array([[sa_along ** 2, 0.0], [0.0, sa_across ** 2]]) @ g.T  # np.diag's matrix
         sigma_yaw = math.radians(c.yaw_accel_noise_degps2)
         u = None
         if self._nomoto:
@@ -791,11 +795,12 @@ class NavigationFilter:
                 self._track_wave(dt)
         x = self.kf.x
         psi_lf = float(x[_PSI])
-        vn, ve = _rotation(psi_lf) @ x[_U:_VG + 1]
         north, east = float(x[_N[0]]), float(x[_N[1]])
         tau = self.config.position_smoothing_s if self.config.gnss_position_noise_m > 0 else 0.0
-        uv = x[_U:_VG + 1].copy()
-        if tau > 0 and self._out is not None and t > self._out[0]:
+        if not (tau > 0 and self._out is not None and t > self._out[0]):
+            vn, ve = _rotation(psi_lf) @ x[_U:_VG + 1]
+            uv = x[_U:_VG + 1].copy()
+        else:
             # a fix's correction spread over tau instead of stepping the cross-track error and its rate
             # at the fix rate: the ground velocity in the heading frame through a low-pass (a turn
             # rotates it with the heading, no lag), the position complementary (the smoothed velocity
