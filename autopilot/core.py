@@ -154,8 +154,12 @@ def frozen_record(cls, values: dict):
 def last_input_t(meas: Measurements) -> float:
     """The newest time anything came from the plant (heading, fix, rudder, shaft): the heading or the
     fix stamped None count as measured now."""
-    times = [meas.t if x is None else x for x in (meas.heading_t, meas.fix_t)]
-    times += [x for x in (meas.rudder_t, meas.rpm_t) if x is not None]
+    t = meas.t
+    times = [t if meas.heading_t is None else meas.heading_t, t if meas.fix_t is None else meas.fix_t]
+    if meas.rudder_t is not None:
+        times.append(meas.rudder_t)
+    if meas.rpm_t is not None:
+        times.append(meas.rpm_t)
     return max(times)
 
 
@@ -411,7 +415,8 @@ class Autopilot:
                                           None if sup.heading_lost else nav.heading_rad, leg_fallback):
             self._entered(event)
         mode = self.modes.mode
-        g = self.guidance.update(nav.north_m, nav.east_m, nav.sog_mps) if self.guidance is not None else None
+        sog = nav.sog_mps  # a property (a hypot): asked once
+        g = self.guidance.update(nav.north_m, nav.east_m, sog) if self.guidance is not None else None
         orders = True
         psi_d = None
         if mode == STANDBY:
@@ -419,15 +424,15 @@ class Autopilot:
             # (steering on a stale heading would turn the ship blind), the engine as it was
             orders = was != STANDBY
             rudder = 0.0
-            rpm = self._rpm_order if self._rpm_order is not None else self.speed.step(nav.sog_mps, dt, nav.yaw_rate_radps)
+            rpm = self._rpm_order if self._rpm_order is not None else self.speed.step(sog, dt, nav.yaw_rate_radps)
         elif mode == HEADING:
             psi_d = self.modes.set_heading_rad
             rudder = self.supervisor.limit_rudder(self.heading_pid.update(psi_d, nav.heading_rad, nav.yaw_rate_radps, dt))
-            rpm = self.speed.step(nav.sog_mps, dt, nav.yaw_rate_radps)
+            rpm = self.speed.step(sog, dt, nav.yaw_rate_radps)
         else:
-            steer = g if mode == TRACK else self.leg_guidance.update(nav.north_m, nav.east_m, nav.sog_mps)
+            steer = g if mode == TRACK else self.leg_guidance.update(nav.north_m, nav.east_m, sog)
             rudder = self.supervisor.limit_rudder(self.controller.step(nav, steer, dt))
-            rpm = self.speed.step(nav.sog_mps, dt, nav.yaw_rate_radps)
+            rpm = self.speed.step(sog, dt, nav.yaw_rate_radps)
             psi_d = getattr(self.controller, "psi_d", None)
             if psi_d is None:
                 psi_d = steer.psi_d_rad
@@ -447,7 +452,7 @@ class Autopilot:
         alerts = sup.events + self._navigation_alerts() + self.supervisor.monitor(frozen_record(TrackFacts, dict(
             t=nav.t, mode=mode, orders=orders and mode != STANDBY, heading_rad=nav.heading_rad,
             heading_order_rad=heading_order, xte_m=g.xte_m if g is not None else None,
-            track_course_rad=g.track_course_rad if g is not None else None, sog_mps=nav.sog_mps,
+            track_course_rad=g.track_course_rad if g is not None else None, sog_mps=sog,
             rudder_order_rad=rudder, rudder_rad=meas.rudder_rad, rudder_t=meas.rudder_t, rpm_order=rpm,
             rpm=meas.rpm, rpm_t=meas.rpm_t, wheel_over=g is not None and g.course_change_warning,
             leg_switched=g is not None and g.switched,

@@ -88,12 +88,14 @@ class Simulator:
         x = self._x
         north, east, psi, u, v, r, delta, n = x
         rate, tc, gain = ship.rudder_rate, ship.rudder_time_constant, ship.rudder_gain
-        if self.faults:
-            delta_order_rad, n_order_rps, factor = self.faults.actuators(self.t, delta_order_rad, n_order_rps, delta,
-                                                                         ship.rudder_limit)
+        t = self._t0 + self._steps * self.dt  # self.t, once
+        faults = self.faults if self.faults else None  # a FaultSet's truth asked once (its faults are fixed)
+        if faults is not None:
+            delta_order_rad, n_order_rps, factor = faults.actuators(t, delta_order_rad, n_order_rps, delta,
+                                                                    ship.rudder_limit)
             rate *= factor
         d_tgt = rudder_target(ship, delta_order_rad, delta)
-        if self.faults and self.faults.stuck(self.t):
+        if faults is not None and faults.stuck(t):
             d_tgt = delta  # jammed: not even the dead band's creep
         n_tgt = shaft_target(ship, n_order_rps)
         h = 0.5 * dt
@@ -103,7 +105,7 @@ class Simulator:
         n_half = actuator_response(n, n_tgt, h, srate, stc, 1.0)
         n_end = actuator_response(n, n_tgt, dt, srate, stc, 1.0)
         yd = self.env.yaw_disturbance
-        nd = float(yd(self.t)) if yd is not None else 0.0
+        nd = float(yd(t)) if yd is not None else 0.0
         f = self._rhs
         k1 = f(u, v, r, psi, delta, n, nd)
         k2 = f(u + h * k1[0], v + h * k1[1], r + h * k1[2], psi + h * k1[5], d_half, n_half, nd)
