@@ -95,9 +95,34 @@ def test_read_states_reads_what_float_reads_and_a_bad_cell_as_nan(tmp_path):
     assert len(cols["t_s"]) == 50
 
 
-def test_the_track_drawn_in_a_forked_child_is_the_sequential_one(tmp_path):
+@pytest.fixture
+def forking(monkeypatch):
+    """The report forks its track child here, although a pytest-xdist worker runs threads of its own
+    (execnet's), which makes `_fork_allowed` refuse outside the tests: the child only draws and
+    leaves by its exit status, so those threads' locks are never touched in it."""
+    import multiprocessing
+
+    if "fork" not in multiprocessing.get_all_start_methods():
+        pytest.skip("no fork on this platform")
+    monkeypatch.setattr(report, "_fork_allowed", lambda: True)
+
+
+def test_fork_is_refused_beside_other_threads():
+    import threading
+
+    ready, done = threading.Event(), threading.Event()
+    thread = threading.Thread(target=lambda: (ready.set(), done.wait(5)))
+    thread.start()
+    try:
+        ready.wait(5)
+        assert not report._fork_allowed()  # a thread could hold a lock the child would inherit held
+    finally:
+        done.set()
+        thread.join()
+
+
+def test_the_track_drawn_in_a_forked_child_is_the_sequential_one(tmp_path, forking):
     synthetic_run(tmp_path)
-    assert report._fork_allowed()   # Linux, one thread: build_report forks
     report.build_report(tmp_path)
     states, info = report.read_states_columns(tmp_path / "states.csv"), report.read_manifest(tmp_path)
     report.plot_track(states, info, tmp_path / "track-here.png")
@@ -117,7 +142,7 @@ def _dies_in_a_child(parent_pid, path):
     path.write_text("drawn here")
 
 
-def test_a_failing_child_gives_the_sequential_error_and_a_dead_one_a_drawing_here(tmp_path):
+def test_a_failing_child_gives_the_sequential_error_and_a_dead_one_a_drawing_here(tmp_path, forking):
     import multiprocessing
     import os
 
@@ -132,12 +157,16 @@ def test_a_failing_child_gives_the_sequential_error_and_a_dead_one_a_drawing_her
     assert multiprocessing.active_children() == []          # every child reaped
 
 
-def test_a_failing_time_series_leaves_what_the_sequential_path_leaves(tmp_path):
+@pytest.mark.parametrize("fork", [True, False])
+def test_a_failing_time_series_leaves_what_the_sequential_path_leaves(tmp_path, monkeypatch, fork):
     import multiprocessing
 
+    if fork and "fork" not in multiprocessing.get_all_start_methods():
+        pytest.skip("no fork on this platform")
+    monkeypatch.setattr(report, "_fork_allowed", lambda: fork)
     synthetic_run(tmp_path)
     states, info = report.read_states_columns(tmp_path / "states.csv"), report.read_manifest(tmp_path)
     with pytest.raises(KeyError, match="start_s"):          # a fault record without its window
         report.draw_plots(states, info, tmp_path, faults=[{"kind": "gnss_loss"}])
-    assert (tmp_path / "track.png").exists()                # drawn (first, sequentially), the child awaited
+    assert (tmp_path / "track.png").exists()                # drawn first here, or by the child awaited
     assert multiprocessing.active_children() == []

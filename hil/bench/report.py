@@ -335,7 +335,8 @@ def _draw_and_exit(plot, args) -> None:
 
 class Drawing:
     """`plot(*args)` (a plot function that writes its file) drawn in a forked child, where one may be
-    forked (`_fork_allowed`), while this process goes on; else drawn at `wait()`. The child inherits
+    forked (`_fork_allowed`), while this process goes on; else drawn here at once, before anything
+    the caller draws next (the order of the sequential path, whose errors it raises). The child inherits
     matplotlib imported (the caller imports it first) and the data, and says only whether it
     succeeded (its exit status). `wait()` joins it; when the child failed in any way (an exception,
     a signal, no end within DRAW_TIMEOUT_S: it is killed then) the plot is drawn again here, so the
@@ -350,17 +351,18 @@ class Drawing:
                                                                name=f"report-{plot.__name__}")
             try:
                 proc.start()
-            except OSError:  # no process to be had (EAGAIN, ENOMEM): drawn here at wait()
+            except OSError:  # no process to be had (EAGAIN, ENOMEM): drawn here
                 proc = None
             self.proc = proc
+        if self.proc is None:
+            plot(*args)
 
     def wait(self, redraw: bool = True) -> None:
-        """The plot drawn: the child's end awaited, or the plot drawn here. `redraw=False` (the caller
-        failed meanwhile) only awaits the child."""
+        """The plot drawn: the child's end awaited (the plot drawn here again if it failed), or nothing
+        to wait for (drawn here already). `redraw=False` (the caller failed meanwhile) only awaits the
+        child."""
         proc, self.proc = self.proc, None
         if proc is None:
-            if redraw:
-                self.plot(*self.args)
             return
         proc.join(DRAW_TIMEOUT_S)
         if proc.exitcode is None:
@@ -373,7 +375,7 @@ class Drawing:
 def draw_plots(states: dict, info: RunInfo, out_dir, faults=()) -> None:
     """track.png and timeseries.png of a run directory, at the same time: the track in a forked child
     (`Drawing`) while this process draws the time series (the larger of the two), or one after the
-    other where no child may be forked."""
+    other, the track first, where no child may be forked."""
     import matplotlib
 
     matplotlib.use("Agg")
