@@ -146,6 +146,14 @@ def _finite_or_none(x):
 def validate_measurements(meas: Measurements) -> None:
     """Reject measurements the autopilot cannot use (non-finite time, position or heading, latitude
     out of range), naming the field."""
+    isfinite = math.isfinite
+    t, lat, lon, psi = meas.t, meas.lat_deg, meas.lon_deg, meas.heading_rad
+    fix_t, heading_t = meas.fix_t, meas.heading_t
+    if (type(t) is float and type(lat) is float and type(lon) is float and type(psi) is float
+            and isfinite(t) and isfinite(lat) and isfinite(lon) and isfinite(psi) and -90.0 <= lat <= 90.0
+            and (fix_t is None or (type(fix_t) is float and isfinite(fix_t)))
+            and (heading_t is None or (type(heading_t) is float and isfinite(heading_t)))):
+        return  # the usual tick: plain finite floats; anything else is judged field by field below
     for name in ("t", "lat_deg", "lon_deg", "heading_rad"):
         value = getattr(meas, name)
         if value is None or not math.isfinite(float(value)):

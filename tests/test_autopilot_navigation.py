@@ -1,7 +1,9 @@
 """Navigation input: measurements -> local NED state, with measured or estimated velocity and yaw rate."""
 
+import dataclasses
 import math
 
+import numpy as np
 import pytest
 
 from autopilot.navigation import (Measurements, NavigationEstimator, low_pass, velocity_from_fixes,
@@ -110,3 +112,22 @@ def test_dead_reckoning_through_a_turn_while_the_fixes_are_missing():
     n, e, _ = truth(30.0)
     assert math.hypot(state.north_m - n, state.east_m - e) < 1.0
     assert math.hypot(n - (70.0 + v * 20.0), e) > 20.0  # straight on would be this far off
+
+
+@pytest.mark.parametrize("field,value", [("t", math.nan), ("lat_deg", math.inf), ("lon_deg", -math.inf),
+                                         ("heading_rad", math.nan), ("fix_t", math.nan), ("heading_t", math.inf),
+                                         ("lat_deg", 90.5), ("lat_deg", "x"), ("heading_rad", None)])
+def test_validate_measurements_refuses_each_bad_field_by_name(field, value):
+    # the plain-float fast path must refuse what the field-by-field check refuses, naming the field
+    from autopilot.navigation import validate_measurements
+
+    good = Measurements(t=1.0, lat_deg=38.8, lon_deg=122.0, heading_rad=0.5, fix_t=0.9, heading_t=1.0)
+    validate_measurements(good)
+    validate_measurements(dataclasses.replace(good, t=1, lat_deg=np.float64(38.8), fix_t=None))  # ints, numpy: fine
+    bad = dataclasses.replace(good, **{field: value})
+    if value == "x":  # not a number at all: float() says so
+        with pytest.raises(ValueError):
+            validate_measurements(bad)
+    else:
+        with pytest.raises(UserError, match=f"Measurements.{field}"):
+            validate_measurements(bad)
