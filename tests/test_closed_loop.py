@@ -177,3 +177,20 @@ def test_calm_bounds_hold_with_position_and_heading_only(monkeypatch):
     assert m["max_turn_overshoot_m"] < 0.5 * LPP
     assert m["rms_xte_settled_m"] < 5.0
     assert m["rudder_reversals_per_min"] < 2.0
+
+
+def test_wire_resolution_kept_answers_are_the_profiles_own():
+    # WireResolution gives its last answer again for an equal value: every answer must be the
+    # profile's as_received of that value, to the bit, through repeats, signed zeros and the limit
+    from hil.bench.closed_loop import WireResolution
+    from hil.wire.codecs.can import CanProfile
+
+    profile = CanProfile.load("default")
+    limit = math.radians(35.0)
+    wire = WireResolution(profile, limits={"rudder_order": limit})
+    values = [0.3, 0.3, -0.0, 0.0, 0.0, limit, limit, -limit, 1.2 * limit, 1.2 * limit, 0.30001, 0.3, 7, 7.0]
+    for semantic in ("rudder_order", "rudder_position", "heading", "rpm", "yaw_rate"):
+        for v in values:
+            expected = profile.as_received(semantic, v, limit if semantic == "rudder_order" else None)
+            assert repr(wire(semantic, v)) == repr(expected), (semantic, v)
+    assert wire("rudder_order", None) is None and wire("not_carried", 1.5) == 1.5

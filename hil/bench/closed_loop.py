@@ -121,17 +121,25 @@ class WireResolution:
     unchanged (over the wire it goes by MAVLink, as shaft speed by RAW_RPM). `limits` (semantic ->
     magnitude) are the sender's encoding limits: the autopilot encodes its rudder order within the
     rudder limit, so a hard-over order arrives one code inside it (34.996 deg for 35 deg), not
-    rounded past it (35.002 deg, which the gear would clamp to 35)."""
+    rounded past it (35.002 deg, which the gear would clamp to 35). The received value depends on the
+    value alone, so each semantic's last answer is kept and given again for an equal value (a rudder
+    order held by the weather dead band, a steady shaft: a tenth to nine tenths of the calls)."""
 
     def __init__(self, profile, limits: dict | None = None):
         self.profile = profile
         self.carried = frozenset(profile.signal_maps)
         self.limits = dict(limits or {})
+        self._last: dict = {}  # semantic -> (value, as received)
 
     def __call__(self, semantic: str, value):
         if value is None or semantic not in self.carried:
             return value
-        return self.profile.as_received(semantic, value, self.limits.get(semantic))
+        last = self._last.get(semantic)
+        if last is not None and last[0] == value:
+            return last[1]
+        received = self.profile.as_received(semantic, value, self.limits.get(semantic))
+        self._last[semantic] = (value, received)
+        return received
 
 
 class SensorInputs:
