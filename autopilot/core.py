@@ -145,7 +145,8 @@ def frozen_record(cls, values: dict):
     """An instance of the frozen dataclass `cls` with every field in `values` (a class without
     `__post_init__` or default factories): the fields written at once rather than by the generated
     `__init__`'s one `object.__setattr__` per field, an instance equal to `cls(**values)`. The tick
-    builds two of about twenty fields (`TrackFacts`, `Setpoints`)."""
+    builds two of about twenty fields (`TrackFacts`, `Setpoints`); the in-process bench its
+    `Measurements` likewise."""
     obj = _new(cls)
     obj.__dict__.update(values)
     return obj

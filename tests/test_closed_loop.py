@@ -15,6 +15,7 @@ import pathlib
 import pytest
 
 from hil.cli import main as hil_main
+from autopilot.navigation import Measurements
 from hil.bench.closed_loop import SensorInputs, run_in_process
 from hil.wire.geodesy import GeoOrigin, to_local
 from hil.wire.records import STATE_COLUMNS, read_states_csv
@@ -58,6 +59,11 @@ def test_measurements_are_what_the_sensors_see():
     assert m.rpm == pytest.approx(90.0)
     assert m.sog_mps == pytest.approx(st.sog) and m.cog_rad == pytest.approx(st.cog)
     assert m.fix_t == 3.0 and m.heading_t == 3.0
+    # built with every field written at once (autopilot.core.frozen_record): the dataclass __init__'s twin
+    import dataclasses
+
+    names = {f.name for f in dataclasses.fields(Measurements)}
+    assert set(vars(m)) == names and Measurements(**{n: getattr(m, n) for n in names}) == m
 
 
 def test_cli_writes_states_and_metrics(calm_smc):

@@ -46,7 +46,7 @@ from hil.wire.scenario import Scenario
 
 from autopilot.alarms import alert_records
 from autopilot.config import all_gains, navigation_from_table
-from autopilot.core import Autopilot, AutopilotConfig
+from autopilot.core import Autopilot, AutopilotConfig, frozen_record
 from autopilot.navigation import Measurements
 from autopilot.speed import SpeedOrder
 
@@ -187,10 +187,11 @@ class SensorInputs:
         fix_t, lat, lon, sog, cog = self.fix
         heading_t, psi, rate = self.heading
         second_t, second = self.compass if self.compass is not None else (None, None)
-        return Measurements(t=t, lat_deg=lat, lon_deg=lon, heading_rad=psi, yaw_rate_radps=rate, sog_mps=sog,
-                            cog_rad=cog, rudder_rad=self.rudder_rad, rpm=self.rpm, fix_t=fix_t, heading_t=heading_t,
-                            heading_secondary_rad=second, heading_secondary_t=second_t,
-                            rudder_t=self.rudder_t, rpm_t=self.rpm_t)
+        # every field given: built as the autopilot builds its tick records (`frozen_record`)
+        return frozen_record(Measurements, dict(
+            t=t, lat_deg=lat, lon_deg=lon, heading_rad=psi, yaw_rate_radps=rate, sog_mps=sog, cog_rad=cog,
+            rudder_rad=self.rudder_rad, rpm=self.rpm, fix_t=fix_t, heading_t=heading_t,
+            heading_secondary_rad=second, heading_secondary_t=second_t, rudder_t=self.rudder_t, rpm_t=self.rpm_t))
 
 
 @dataclass
