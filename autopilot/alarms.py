@@ -340,6 +340,21 @@ class Supervision:
     events: tuple = ()           # AlertEvent, in the order they happened
 
 
+_new = object.__new__
+
+
+def frozen_record(cls, values: dict):
+    """An instance of the frozen dataclass `cls` with every field in `values` (a class without
+    `__post_init__` or default factories): the fields written at once rather than by the generated
+    `__init__`'s one `object.__setattr__` per field, an instance equal to `cls(**values)`. The tick
+    builds its records so (`TrackFacts`, `autopilot.core.Setpoints`, `autopilot.navigation.NavState`,
+    `autopilot.guidance.GuidanceOutput`, about a dozen to twenty fields each), and the in-process
+    bench its `Measurements`."""
+    obj = _new(cls)
+    obj.__dict__.update(values)
+    return obj
+
+
 @dataclass(frozen=True)
 class TrackFacts:
     """What the track-control alerts watch at one tick, after the control step (`Supervisor.monitor`)."""

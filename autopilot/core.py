@@ -38,7 +38,8 @@ from dataclasses import dataclass, field
 
 from hil.wire.geodesy import GeoOrigin
 
-from autopilot.alarms import ALERTS, AlertLimits, AlertSpec, Supervisor, TrackFacts, timed_out, validate_timeout
+from autopilot.alarms import (ALERTS, AlertLimits, AlertSpec, Supervisor, TrackFacts, frozen_record, timed_out,
+                              validate_timeout)
 from autopilot.guidance import GuidanceConfig, GuidanceOutput, LosGuidance, validate_route
 from autopilot.ilos import IlosController, IlosGains
 from autopilot.navigation import Measurements, NavigationConfig, NavState, Plausibility, make_navigation
@@ -136,20 +137,6 @@ class Setpoints:
     mode_events: tuple = ()  # autopilot.modes.ModeEvent since the last tick (requests, timeline, fall-backs)
     set_heading_rad: float | None = None  # HEADING mode's set heading
     route_len: int = 0  # waypoints in the active route (0: none)
-
-
-_new = object.__new__
-
-
-def frozen_record(cls, values: dict):
-    """An instance of the frozen dataclass `cls` with every field in `values` (a class without
-    `__post_init__` or default factories): the fields written at once rather than by the generated
-    `__init__`'s one `object.__setattr__` per field, an instance equal to `cls(**values)`. The tick
-    builds two of about twenty fields (`TrackFacts`, `Setpoints`); the in-process bench its
-    `Measurements` likewise."""
-    obj = _new(cls)
-    obj.__dict__.update(values)
-    return obj
 
 
 def last_input_t(meas: Measurements) -> float:

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 from hil.wire.angles import wrap_2pi, wrap_pi
 
+from autopilot.alarms import frozen_record
+
 
 @dataclass(frozen=True)
 class LegErrors:
@@ -217,12 +219,12 @@ class LosGuidance:
             t_wo = max(to_go - wod, 0.0) / speed_mps
         warning = (not self.reached) and i < last and t_wo <= cfg.course_change_indication_s
         lookahead = los_lookahead(xte, cfg.los_radius_m)
-        return GuidanceOutput(
+        return frozen_record(GuidanceOutput, dict(
             wp_index=i, xte_m=xte, along_track_m=along, distance_to_wp_m=dist,
             track_course_rad=course, psi_d_rad=los_heading(xte, course, cfg.los_radius_m, lookahead),
             los_lookahead_m=lookahead, reached=self.reached,
             switched=switched, course_change_rad=dchi, wheel_over_distance_m=wod, time_to_wheel_over_s=t_wo,
-            course_change_warning=warning)
+            course_change_warning=warning))
 
 
 def track_normal(track_course_rad: float) -> tuple[float, float]:

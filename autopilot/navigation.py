@@ -73,7 +73,7 @@ from hil.wire.angles import wrap_2pi, wrap_pi
 from hil.wire.errors import UserError
 from hil.wire.geodesy import GeoOrigin, to_local
 
-from autopilot.alarms import ACTIVE, GNSS_REJECTED, NORMAL, AlertEvent
+from autopilot.alarms import ACTIVE, GNSS_REJECTED, NORMAL, AlertEvent, frozen_record
 
 
 @dataclass(frozen=True)
@@ -398,10 +398,11 @@ class NavigationEstimator:
         if age > 0 and (dr is None or meas.t > dr[0] or dr[3] != fix_t):
             self._dr = (float(meas.t), north, east, fix_t)  # dead-reckoned from the fix of fix_t
 
-        return NavState(t=float(meas.t), north_m=north, east_m=east, heading_rad=psi, yaw_rate_radps=r,
-                        vn_mps=vn, ve_mps=ve, rudder_rad=_finite_or_none(meas.rudder_rad),
-                        rpm=_finite_or_none(meas.rpm), velocity_measured=velocity_measured,
-                        yaw_rate_measured=yaw_rate_measured)
+        return frozen_record(NavState, dict(t=float(meas.t), north_m=north, east_m=east, heading_rad=psi,
+                                            yaw_rate_radps=r, vn_mps=vn, ve_mps=ve,
+                                            rudder_rad=_finite_or_none(meas.rudder_rad),
+                                            rpm=_finite_or_none(meas.rpm), velocity_measured=velocity_measured,
+                                            yaw_rate_measured=yaw_rate_measured, heading_wave_rad=0.0))
 
 
 FILTER_KINDS = ("kalman", "lowpass")
@@ -820,11 +821,12 @@ class NavigationFilter:
             on, oe = self._out[1] + vn * dt, self._out[2] + ve * dt
             north, east = on + a * (north - on), oe + a * (east - oe)
         self._out = (t, north, east, uv)
-        return NavState(t=t, north_m=north, east_m=east, heading_rad=wrap_2pi(psi_lf),
-                        yaw_rate_radps=float(x[_R]), vn_mps=float(vn), ve_mps=float(ve),
-                        rudder_rad=_finite_or_none(meas.rudder_rad), rpm=_finite_or_none(meas.rpm),
-                        velocity_measured=vel is not None, yaw_rate_measured=rot is not None,
-                        heading_wave_rad=float(x[_PSIW]) if self.config.wave_filter else 0.0)
+        return frozen_record(NavState, dict(t=t, north_m=north, east_m=east, heading_rad=wrap_2pi(psi_lf),
+                                            yaw_rate_radps=float(x[_R]), vn_mps=float(vn), ve_mps=float(ve),
+                                            rudder_rad=_finite_or_none(meas.rudder_rad),
+                                            rpm=_finite_or_none(meas.rpm), velocity_measured=vel is not None,
+                                            yaw_rate_measured=rot is not None,
+                                            heading_wave_rad=float(x[_PSIW]) if self.config.wave_filter else 0.0))
 
 
 def make_navigation(origin: GeoOrigin, config: NavigationConfig | None = None, velocity_tau_s: float = 2.0,

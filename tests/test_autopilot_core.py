@@ -204,19 +204,27 @@ def test_a_jump_that_stays_is_accepted_after_the_reanchor_time():
 
 
 def test_the_tick_records_are_the_dataclasses_their_init_would_build():
-    # Autopilot.step writes Setpoints and TrackFacts fields at once (core.frozen_record): every field
+    # Autopilot.step writes its records' fields at once (alarms.frozen_record): every field
     # set on the instance, equal to (and hashing as) what the dataclass's own __init__ builds
     from autopilot.alarms import TrackFacts
     from autopilot.core import Setpoints
+    from autopilot.guidance import GuidanceOutput
+    from autopilot.navigation import NavState
 
     seen = []
-    ap = Autopilot(config())
-    monitor = ap.supervisor.monitor
-    ap.supervisor.monitor = lambda facts: (seen.append(facts), monitor(facts))[1]
-    for k in range(3):
-        sp = ap.step(meas(float(k), 10.0 * k, 0.0, 26.0))
-        for record, cls in ((sp, Setpoints), (seen[-1], TrackFacts)):
-            names = {f.name for f in dataclasses.fields(cls)}
-            assert set(vars(record)) == names
-            rebuilt = cls(**{n: getattr(record, n) for n in names})
-            assert rebuilt == record and hash(rebuilt) == hash(record) and type(record) is cls
+    for nav_config in (NavigationConfig(), NavigationConfig(filter="kalman", gnss_position_noise_m=1.5, wave_filter=True)):
+        ap = Autopilot(config(navigation=nav_config))  # the low-pass estimator's NavState, the Kalman filter's
+        monitor = ap.supervisor.monitor
+        ap.supervisor.monitor = lambda facts, monitor=monitor: (seen.append(facts), monitor(facts))[1]
+        for k in range(3):
+            sp = ap.step(meas(float(k), 10.0 * k, 0.0, 26.0))
+            check_records(((sp, Setpoints), (seen[-1], TrackFacts), (ap.nav, NavState),
+                           (ap.guidance_output, GuidanceOutput)))
+
+
+def check_records(pairs):
+    for record, cls in pairs:
+        names = {f.name for f in dataclasses.fields(cls)}
+        assert set(vars(record)) == names
+        rebuilt = cls(**{n: getattr(record, n) for n in names})
+        assert rebuilt == record and hash(rebuilt) == hash(record) and type(record) is cls

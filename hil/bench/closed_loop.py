@@ -44,9 +44,9 @@ from hil.bench.metrics import compute_metrics
 from hil.wire.records import write_faults_csv, write_metrics_json, write_states_csv
 from hil.wire.scenario import Scenario
 
-from autopilot.alarms import alert_records
+from autopilot.alarms import alert_records, frozen_record
 from autopilot.config import all_gains, navigation_from_table
-from autopilot.core import Autopilot, AutopilotConfig, frozen_record
+from autopilot.core import Autopilot, AutopilotConfig
 from autopilot.navigation import Measurements
 from autopilot.speed import SpeedOrder
 
