@@ -156,11 +156,17 @@ def startup_figures() -> dict:
             "hil run": import_seconds("hil.bench.commands.run") + import_seconds("hil.bench.runner")}
 
 
-def wire_unit_costs(n: int = 3000) -> dict:
+def wire_unit_costs(n: int = 2000, repeats: int = 5) -> dict:
     """Hot costs (us) of the wire's units in this process: one CAN frame sent and received between
     two python-can udp_multicast buses (python-can's packing, two system calls, its unpacking), and
     one MAVLink message packed and parsed by pymavlink (HIL_ACTUATOR_CONTROLS, the answer marker).
-    Hot, in a loop: a lower bound on what the same work costs inside a tick."""
+    Hot, in a loop, the best of `repeats` rounds of `n`: a lower bound on what the same work costs
+    inside a tick."""
+    rounds = [_wire_unit_round(n) for _ in range(repeats)]
+    return {key: min(r[key] for r in rounds) for key in rounds[0]}
+
+
+def _wire_unit_round(n: int) -> dict:
     import can
 
     from hil.wire.bus import open_bus
