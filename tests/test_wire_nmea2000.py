@@ -61,7 +61,7 @@ def test_id_round_trip(pgn, source, priority, destination):
 def test_parse_id_agrees_with_cantools_j1939(can_id):
     ref = j1939.frame_id_unpack(can_id)
     cid = n2k.parse_id(can_id)
-    assert cid.pgn == j1939.pgn_from_frame_id(can_id)
+    assert cid.pgn == j1939.pgn_from_frame_id(can_id) == n2k.pgn_of(can_id)
     assert (cid.priority, cid.source) == (ref.priority, ref.source_address)
     assert cid.destination == (ref.pdu_specific if ref.pdu_format < 240 else 255)
     if not ref.reserved and cid.source != 255:  # 255 is never a valid source address

@@ -340,7 +340,7 @@ class WireNode:
         (counted ``not_for_us``: a TSC1 for another engine), or anything the profile drops (counted in
         its stats). Never raises."""
         if frame.is_extended_id:
-            pgn = n2k.parse_id(frame.arbitration_id).pgn
+            pgn = n2k.pgn_of(frame.arbitration_id)
             if pgn in n2k.NETWORK_PGNS:
                 if pgn == n2k.PGN_HEARTBEAT:
                     self.stats["heartbeats_received"] += 1

@@ -42,7 +42,7 @@ import math
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable, Mapping, NamedTuple
 
 import can
 import cantools
@@ -157,9 +157,9 @@ class _MessageSpec:
     map_fields: tuple = ()  # ((SignalMap, its _Field), ...) in `maps` order, for encode
 
 
-@dataclass(frozen=True)
-class DecodedFrame:
-    """A decoded frame: its DBC message name, id fields, and the semantic values it carried."""
+class DecodedFrame(NamedTuple):
+    """A decoded frame: its DBC message name, id fields, and the semantic values it carried (a named
+    tuple: built for every frame received, at a third of a frozen dataclass's cost)."""
 
     message: str
     pgn: int | None

@@ -116,6 +116,13 @@ def compose_id(pgn: int, source: int, priority: int = 6, destination: int = GLOB
     return priority << 26 | ((pgn >> 16) & 1) << 24 | pdu_format << 16 | pdu_specific << 8 | source
 
 
+def pgn_of(can_id: int) -> int:
+    """The PGN of a 29-bit id (`parse_id`'s, without building the CanId): the data page, PDU format
+    and, for PDU2 (format >= 240), PDU specific bits; a PDU1 frame's PS byte is its destination."""
+    can_id &= 0x1FFFFFFF
+    return (can_id >> 8) & (0x3FFFF if (can_id >> 16) & 0xFF >= 240 else 0x3FF00)
+
+
 def parse_id(can_id: int) -> CanId:
     """Split a 29-bit id into priority, PGN, source and destination (255 for PDU2).
 
