@@ -197,3 +197,16 @@ def test_metrics_alerts_are_taken_from_the_autopilot_clock_to_the_plant_s(tmp_pa
     (tmp_path / "autopilot_stats.json").write_text(json.dumps({"alerts": [record]}))
     [alert] = autopilot_alerts(tmp_path)
     assert alert == {**record, "t_s": pytest.approx(16.7, abs=1e-3)}
+
+
+def test_a_lockstep_runs_alert_times_are_its_own_without_its_tlog(tmp_path):
+    """In lockstep the autopilot's clock is the plant's: run_alerts takes the autopilot's record as it
+    is, from the run's mode (plant_stats.json), without the tlog a paced run's offsets come from."""
+    from hil.bench.fault_matrix import run_alerts
+
+    (tmp_path / "plant_stats.json").write_text(json.dumps({"mode": "lockstep"}))
+    alerts = [{"t_s": 12.5, "id": "position_lost", "severity": "warning", "state": "active", "text": "x"},
+              {"t_s": 3.25, "id": "heading_lost", "severity": "alarm", "state": "active", "text": "y"}]
+    (tmp_path / "autopilot_stats.json").write_text(json.dumps({"alerts": alerts}))
+    (tmp_path / "mavlink.tlog").mkdir()  # not a log at all: reading it would fail
+    assert [(a["t_s"], a["id"]) for a in run_alerts(tmp_path)] == [(3.25, "heading_lost"), (12.5, "position_lost")]

@@ -199,13 +199,19 @@ def alert_ids() -> set:
 
 # ---------------------------------------------------------------- what a run directory says
 
+def _run_clock(out: pathlib.Path):
+    """`autopilot_clock` of the run in `out`, given its mode (plant_stats.json's): a lockstep run's
+    is the identity, without parsing its tlog."""
+    return autopilot_clock(out, (_json(out / "plant_stats.json") or {}).get("mode"))
+
+
 def run_alerts(out: pathlib.Path, clock=None) -> list[dict]:
     """The run's alert records ``{t_s, id, severity, state, text}`` in time order (module doc); the
     autopilot's own record is taken to the plant's time by `clock` (default `autopilot_clock`)."""
     pilot = _json(out / "autopilot_stats.json") or {}
     own = [a for a in pilot.get("alerts", []) if isinstance(a, dict)]
     if own:  # what metrics.json's alerts copy, on the autopilot's clock
-        clock = autopilot_clock(out) if clock is None else clock
+        clock = _run_clock(out) if clock is None else clock
         return sorted(({**a, "t_s": clock(float(a["t_s"]))} for a in own), key=lambda a: a["t_s"])
     metrics = _json(out / "metrics.json") or {}
     if isinstance(metrics.get("alerts"), list) and metrics["alerts"]:
@@ -260,7 +266,7 @@ def mode_timeline(out: pathlib.Path, clock=None) -> list[tuple[float, str]]:
     pilot = _json(out / "autopilot_stats.json") or {}
     own = [m for m in pilot.get("modes", []) if isinstance(m, dict)]
     if own:
-        clock = autopilot_clock(out) if clock is None else clock
+        clock = _run_clock(out) if clock is None else clock
         out_modes += [(clock(float(m["t_s"])), m["mode"]) for m in own]
     return sorted(out_modes)
 
@@ -417,7 +423,7 @@ def evaluate(row: Row, out: pathlib.Path, metrics: dict, route, period_s: float,
     res.route_completed = bool(metrics.get("reached"))
     reasons = [f"{w['kind']}: the program was not back before the end of the run" for w in kills
                if "back_at_s" not in w]
-    clock = autopilot_clock(out)
+    clock = _run_clock(out)
     if row.expect_alert:
         first = next((a for a in run_alerts(out, clock) if a.get("id") == row.expect_alert and raised(a)
                       and float(a["t_s"]) >= onset - 1e-6), None)
