@@ -819,7 +819,7 @@ class AutopilotService:
         decoded = self.node.decode(frame)
         if decoded is None:
             return
-        v = self._screen(frame, decoded)
+        v = self._screen(decoded)
         if decoded.message in PLOTTER_MESSAGES and any(v.get(k) is not None for k in PLOTTER_MESSAGES[decoded.message]):
             leg = self.plotter.feed_n2k(decoded.message, v, self.last_tick_t or 0.0, (self.lat, self.lon))
             self._plotter_leg = leg or self._plotter_leg
@@ -846,7 +846,7 @@ class AutopilotService:
                 if not self.clock.lockstep:
                     self.tick(self._nmea_tick_usec())
 
-    def _screen(self, frame, decoded) -> dict:
+    def _screen(self, decoded) -> dict:
         """What the configured sources let through of one frame (`autopilot.sources`): the refused
         quantities counted (``refused_<quantity>_<source|reference>``), a second heading source's
         reading kept for the heading monitor."""
@@ -854,9 +854,8 @@ class AutopilotService:
         values = decoded.values
         if not policy.configured and not ("heading" in values or "cog" in values):
             return values
-        fields = None
-        if "heading" in values or "cog" in values:  # decoded with the frame (`keep_fields` at open)
-            fields = decoded.fields if decoded.fields is not None else self.profile.decode_fields(frame)
+        # the reference fields come with the frame (`keep_fields` at open): `decode_fields`' values
+        fields = decoded.fields if ("heading" in values or "cog" in values) else None
         names = {a: n.to_int() for a, n in self.node.peers.items()} if policy.uses_names else None
         screened = policy.screen(decoded.source, values, fields, names)
         for quantity, reason in screened.refused:
