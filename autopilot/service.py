@@ -813,7 +813,7 @@ class AutopilotService:
     # ------------------------------------------------------------------ in
     def _handle_can(self, frame) -> None:
         self.stats["can_received"] += 1
-        if frame.is_extended_id and (frame.arbitration_id >> 8) & 0x3FFFF == na.PGN_ALERT_RESPONSE:
+        if frame.is_extended_id and n2k.pgn_of(frame.arbitration_id) == na.PGN_ALERT_RESPONSE:
             self.handle_alert_response(frame)
             return
         decoded = self.node.decode(frame)

@@ -824,7 +824,7 @@ class CanProfile:
         try:
             if msg.is_extended_id:
                 known = self._rx_ids.get(msg.arbitration_id)
-                spec = known[0] if known is not None else self._by_pgn.get(n2k.parse_id(msg.arbitration_id).pgn)
+                spec = known[0] if known is not None else self._by_pgn.get(n2k.pgn_of(msg.arbitration_id))
             else:
                 spec = self._by_std_id.get(msg.arbitration_id)
             if spec is None or spec.fast_packet or len(msg.data) != spec.dbc_message.length:
