@@ -4,7 +4,8 @@ pointed at a real bus and real sensors (docs/field.md) it runs unchanged.
 
 Inputs (``--source``): position and heading from NMEA 2000 on CAN (129025 position, 129026 COG/SOG,
 127250 heading, 127251 rate of turn; default) or from MAVLink (HIL_GPS, HIL_STATE_QUATERNION). Rudder
-angle (127245 position) and shaft speed (127488, or RAW_RPM) are taken from whichever carries them.
+angle (127245 position) and shaft speed (the CAN profile's first message for it, J1939 EEC1 on the
+default profile, or RAW_RPM) are taken from whichever carries them.
 
 Control tick: slaved to the heading sensor (gyro-synchronous control), one tick per heading reading
 at the control rate. Per tick, out go CAN 127245 rudder angle order, 129283 XTE, J1939 TSC1 RPM
@@ -286,6 +287,7 @@ class AutopilotService:
             node.after_round = self.lockstep_ticks
         self.node, self.profile, self.bus, self.mav = node, node.profile, node.bus, node.link
         self.profile.keep_fields(("heading", "cog"))  # `_screen` checks their reference fields
+        self.profile.read_first_only()  # one source per quantity: a profile's first message for it
         if self.opt.gcs_url:
             self.gcs = open_mavlink(self.opt.gcs_url, MAV_SYSTEM, AUTOPILOT_COMPONENT, signing_key=key,
                                     allow_unsigned=UNSIGNED_ALLOWED, link_id=1)

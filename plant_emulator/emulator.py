@@ -3,7 +3,7 @@ steering gear and engine would be.
 
 Each plant step (the scenario's dt) the emulator publishes the readings the sensor models
 (`plant_emulator.sensors`) make due, on CAN through the DBC profile (NMEA 2000 127245 rudder position,
-127488 shaft speed, 129025 + 129026 position and COG/SOG, 127251 rate of turn, 127250 heading) and on
+J1939 EEC1 shaft speed, 129025 + 129026 position and COG/SOG, 127251 rate of turn, 127250 heading) and on
 MAVLink (HIL_STATE_QUATERNION: heading, and the lockstep tick marker; RAW_RPM and HIL_GPS too unless
 the autopilot reads NMEA 2000, ``--source nmea2000``, as `hil run`'s does by default: nothing is
 encoded that nobody reads), and applies the autopilot's orders through the steering gear and shaft
@@ -20,7 +20,7 @@ gear (127245 rudder position, the plant's own address ``--address``), the gyro (
 GNSS receiver (129025, 129026), the magnetic compass when the scenario declares one
 (``[sensors.compass]``: 127250 magnetic, with deviation and variation) and the J1939 engine
 controller at the address TSC1 goes to
-(``--engine-address``; EEC1 and 127488); ``--device-address KEY=ADDR`` moves the others. Each
+(``--engine-address``; EEC1, and 127488 where the profile maps it); ``--device-address KEY=ADDR`` moves the others. Each
 answers ISO Requests for its claim (60928) and its 126996 Product Information on receipt, and sends
 126993 Heartbeat every 60 s of simulated time, with the step's other frames.
 

@@ -8,7 +8,7 @@ Four sensors, and an optional fifth, configured by the scenario's optional `[sen
 | `gnss` | lat/lon, SOG, COG, ground velocity | HIL_GPS; 129025 + 129026 | `position_noise_m`, `sog_noise_mps`, `cog_noise_deg` |
 | `heading` | heading, yaw rate | HIL_STATE_QUATERNION; 127250 + 127251 | `heading_noise_deg`, `yaw_rate_noise_degps` |
 | `rudder` | rudder angle | 127245 position | `rudder_noise_deg` |
-| `shaft` | shaft speed | RAW_RPM; 127488 | `rpm_noise` |
+| `shaft` | shaft speed | RAW_RPM; EEC1 (127488 where the CAN profile maps it) | `rpm_noise` |
 | `compass` (only when its table is given) | magnetic heading, with its deviation and variation | 127250 with Reference magnetic, from the compass device | `heading_noise_deg` |
 
 The magnetic compass is the second heading source of a track pilot (the heading monitor compares

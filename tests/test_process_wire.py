@@ -414,7 +414,7 @@ def test_both_programs_claim_their_nmea2000_address_on_the_bus(lockstep_runs):
             beats.setdefault(can_id.source, []).append((round(frame.timestamp, 3), n2k.parse_heartbeat(frame)["sequence"]))
     beat = n2k.PGN_HEARTBEAT
     assert sent[0x12] == {127250, 127251, beat} and sent[0x14] == {129025, 129026, beat}
-    assert sent[0x00] == {127488, 61444, beat} and sent[0x10] == {127245, beat}  # the engine: 127488 and EEC1
+    assert sent[0x00] == {61444, beat} and sent[0x10] == {127245, beat}  # the engine: EEC1 alone
     end = read_states_csv(lockstep_runs["tmp"] / "a" / "states.csv")[-1]["t_s"]
     expected = [(60.0 * k, k) for k in range(int(end // 60) + 1)]
     assert len(expected) >= 3 and beats == {address: expected for address in claims}

@@ -39,22 +39,18 @@ VECTORS = [
     pytest.param({"yaw_rate": 0.01}, 0x20, 0x09F11320, "FF00E20400FFFFFF", id="127251"),
     pytest.param({"lat": -33.8688, "lon": 151.2093}, 0x21, 0x09F80121, "0008D0EB48B5205A", id="129025"),
     pytest.param({"cog": 1.5, "sog": 7.2}, 0x21, 0x09F80221, "FFFC983AD002FFFF", id="129026"),
-    pytest.param({"rpm": 100.0}, 0x22, 0x09F20022, "009001FFFF7FFFFF", id="127488"),
+    # shaft speed goes in J1939 EEC1 (PGN 61444, 0.125 rpm per bit: 100 rpm = 0x0320 in bytes 3-4)
+    pytest.param({"rpm": 100.0}, 0x22, 0x0CF00422, "FFFFFF2003FFFFFF", id="EEC1 PGN 61444"),
     pytest.param({"xte": -12.3}, 0x10, 0x0DF90310, "FF3032FBFFFFFFFF", id="129283"),
     pytest.param({"rpm_order": 120.0}, 0x10, 0x0C000010, "F1C003FFFFFFFFFF", id="TSC1 PGN 0 to engine 0"),
 ]
-
-
-# the frames a vector's signals go out on besides its own: the engine answers shaft speed in J1939
-# EEC1 too (PGN 61444, 0.125 rpm per bit: 100 rpm = 0x0320 in bytes 3-4)
-ALSO_SENT = {0x09F20022: [(0x0CF00422, "FFFFFF2003FFFFFF")]}
 
 
 @pytest.mark.parametrize("signals, source, can_id, data", VECTORS)
 def test_encode_known_vector(profile, signals, source, can_id, data):
     frames = profile.encode(signals, source_address=source)
     assert all(msg.is_extended_id for msg in frames)
-    assert [(msg.arbitration_id, bytes(msg.data).hex().upper()) for msg in frames] == [(can_id, data)] + ALSO_SENT.get(can_id, [])
+    assert [(msg.arbitration_id, bytes(msg.data).hex().upper()) for msg in frames] == [(can_id, data)]
 
 
 @pytest.mark.parametrize("signals, source, can_id, data", VECTORS)
@@ -163,7 +159,7 @@ def test_round_trip_within_half_a_step(name, data):
     value = data.draw(st.floats(min_value=lo, max_value=hi, allow_nan=False))
     frames = _PROFILE.encode({name: value}, source_address=0x42)
     decoded = None
-    for f in frames:  # the first message complete is the first field's (rpm goes in EEC1 after 127488)
+    for f in frames:  # a fast packet (127237) decodes on its last frame
         decoded = _PROFILE.decode(f)
         if decoded is not None:
             break
@@ -184,11 +180,10 @@ def test_out_of_range_is_clamped_never_wrapped(name, excess, below):
     step = prof.resolution(name)  # anything within half a step of the range rounds into it, not a clamp
     value = lo - step - excess * max(1.0, abs(lo)) if below else hi + step + excess * max(1.0, abs(hi))
     frames = prof.encode({name: value}, source_address=1)
-    assert len(frames) == (2 if name == "rpm" else 1)  # rpm: 127488, then EEC1 (its own range, clamped too)
-    values = prof.decode(frames[0])
+    values = prof.decode(only(frames))
     expected = lo if below else hi
     assert values[name] == pytest.approx(expected, abs=prof.resolution(name))
-    assert prof.stats["clamped"] == len(frames)
+    assert prof.stats["clamped"] == 1
 
 
 def test_negative_rpm_order_clamps_to_zero_for_unsigned_tsc1(profile):
@@ -340,17 +335,34 @@ def test_profile_unit_conversion_from_dbc_units(tmp_path):
     assert p.decode(msg)["sog"] == pytest.approx(1852.0 / 3600.0 * 10.0)
 
 
-def test_one_signal_to_two_frames(tmp_path):
+def _engine_gateway_profile(tmp_path):
+    """Shaft speed in EEC1 and, for a chart plotter, in NMEA 2000 127488 after it."""
     prof = tmp_path / "both.toml"
     prof.write_text('dbc = "nmea2000_shiphil.dbc"\n[signals]\n'
-                    'rpm = [ { message = "EngineRapid", signal = "Speed" },\n'
-                    '        { message = "EEC1", signal = "EngineSpeed" } ]\n'
+                    'rpm = [ { message = "EEC1", signal = "EngineSpeed" },\n'
+                    '        { message = "EngineRapid", signal = "Speed" } ]\n'
                     '[messages.EngineRapid]\nconstants = { Instance = 0 }\n')
-    p = CanProfile.load(prof)
+    return CanProfile.load(prof)
+
+
+def test_one_signal_to_two_frames(tmp_path):
+    p = _engine_gateway_profile(tmp_path)
     frames = p.encode({"rpm": 100.0}, source_address=0x22)
-    assert sorted(parse_id(f.arbitration_id).pgn for f in frames) == [61444, 127488]
+    # 127488 by hand from its field list: Instance 0, Speed 0.25 rpm per bit (100 rpm = 0x0190), the rest n/a
+    assert [(f.arbitration_id, bytes(f.data).hex().upper()) for f in frames] == [
+        (0x0CF00422, "FFFFFF2003FFFFFF"), (0x09F20022, "009001FFFF7FFFFF")]
     assert [p.decode(f) for f in frames] == [{"rpm": 100.0}, {"rpm": 100.0}]
-    assert p.messages_for("rpm") == ["EngineRapid", "EEC1"]
+    assert p.messages_for("rpm") == ["EEC1", "EngineRapid"]
+
+
+def test_a_receiver_of_the_first_mapping_only_ignores_the_copies(tmp_path):
+    p = _engine_gateway_profile(tmp_path)
+    eec1, rapid = p.encode({"rpm": 100.1}, source_address=0x22)
+    p.read_first_only()
+    assert p.decode(eec1) == {"rpm": 100.125}  # 0.125 rpm per bit
+    assert p.decode(rapid) == {}  # 127488 (0.25 rpm per bit) is for the plotter: no value for the autopilot
+    assert p.as_received("rpm", 100.1) == 100.125  # what the in-process loop gives the autopilot
+    assert p.decode_fields(rapid)["Speed"] == 100.0  # the frame itself still decodes, for logs and tools
 
 
 def test_unspecified_dbc_range_uses_all_codes_but_not_available(tmp_path):

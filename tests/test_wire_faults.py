@@ -134,6 +134,13 @@ kind = "mavlink_loss"
 start_s = 30.0
 end_s = 40.0
 probability = 0.5
+
+# every frame but the heading (lockstep's tick marker on CAN) over the first ticks: no position yet
+[[faults]]
+kind = "can_loss"
+start_s = 0.0
+end_s = 0.25
+probability = 1.0
 """
 
 
@@ -179,7 +186,7 @@ def test_wire_faults_act_over_the_wire_in_lockstep(tmp_path):
 
     sent = {msg.get_type() for _t, msg in read_tlog(out / "mavlink.tlog") if msg.get_srcComponent() == PLANT_COMPONENT}
     assert sent == {"HIL_STATE_QUATERNION"}  # HIL_GPS and RAW_RPM would go unread: not sent
-    # this seed loses the first position fixes: those ticks have no data and are still answered
+    # the first position fixes are lost (the last fault): those ticks have no data and are still answered
     assert pilot["ticks_without_data"] >= 1
     assert plant.get("lockstep_timeouts", 0) == 0
 

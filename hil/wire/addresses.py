@@ -9,4 +9,4 @@ COMPASS_ADDRESS = 0x13     # the optional magnetic compass: 127250 magnetic, wit
 GNSS_ADDRESS = 0x14        # the GNSS receiver: 129025 position, 129026 COG & SOG
 AUTOPILOT_ADDRESS = 0x20   # the autopilot's address (the plant accepts orders from it only)
 ENGINE_ADDRESS = 0x00      # the plant's J1939 engine controller (J1939's preferred address of engine #1),
-#                            where the autopilot's TSC1 speed orders go; it answers with EEC1 and 127488
+#                            where the autopilot's TSC1 speed orders go; it answers with EEC1 (and 127488 where a profile maps it)

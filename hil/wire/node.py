@@ -76,7 +76,8 @@ DEFAULT_PGN_RATES_HZ: dict[int, float] = {
     127245: 10.0,  # Rudder (the plant's rudder position)
     127250: 10.0,  # Vessel Heading
     127251: 10.0,  # Rate of Turn
-    127488: 10.0,  # Engine Parameters, Rapid Update
+    127488: 10.0,  # Engine Parameters, Rapid Update (where a profile maps shaft speed to it)
+    61444: 10.0,   # J1939 EEC1 (J1939-71: engine-speed dependent, down to 20 ms; here at most 10 Hz)
     129025: 10.0,  # Position, Rapid Update
     129026: 10.0,  # COG & SOG, Rapid Update (NMEA 2000's default interval: 250 ms)
     129283: 1.0,   # Cross Track Error
@@ -114,7 +115,7 @@ class PgnSchedule:
 
 
 # the PGNs each program sends on the schedule (its ``--can-rate PGN=HZ`` may set these only)
-PLANT_SCHEDULED_PGNS = (127245, 127250, 127251, 127488, 129025, 129026)
+PLANT_SCHEDULED_PGNS = (127245, 127250, 127251, 61444, 127488, 129025, 129026)
 # semantic signal -> the PGNs that carry it on the default profile (NMEA 2000; the engine's J1939 EEC1
 # too): a device is not asked in vain for these (no NACK; its scheduled frames answer)
 SIGNAL_PGNS = {"rudder_position": (127245,), "heading": (127250,), "yaw_rate": (127251,),

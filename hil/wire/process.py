@@ -136,7 +136,7 @@ def add_runtime_arguments(p: argparse.ArgumentParser) -> None:
                         "needs root; default: not held)")
     p.add_argument("--can-rate", type=pgn_rate_arg, action="append", default=[], metavar="PGN=HZ",
                    help="send PGN at most HZ times a second (repeatable; default: the NMEA 2000 rates in "
-                        "docs/protocol.md). The plant: 127245, 127250, 127251, 127488, 129025, 129026 "
+                        "docs/protocol.md). The plant: 127245, 127250, 127251, 61444 (EEC1), 127488, 129025, 129026 "
                         "(heading and rate of turn at least at the control rate); the autopilot: 129283, 127237")
     p.add_argument("--fault-crash-at", type=float, default=None, metavar="T",
                    help="fault injection: crash at simulated time T (bench tests)")

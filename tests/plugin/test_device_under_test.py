@@ -33,7 +33,7 @@ def test_bus_fixture_sees_the_plant_and_moves_its_rudder(shiphil_plant, shiphil_
         if seen and seen[-1].values["rudder_position"] > math.radians(9.0):
             break
     assert seen[-1].values["rudder_position"] == pytest.approx(math.radians(10.0), abs=math.radians(1.0))
-    assert shiphil_bus.saw_pgn(127488, source=ENGINE)  # shaft speed, from the engine controller
+    assert shiphil_bus.saw_pgn(61444, source=ENGINE)  # shaft speed (J1939 EEC1), from the engine controller
     plant.run_until(t_s=20)
     assert plant.t_s >= 20
 

@@ -155,6 +155,9 @@ class _MessageSpec:
     layout: Any = None  # _CompiledLayout or _CantoolsLayout, built when the profile is constructed
     constant_clamps: int = 0  # constants outside their field's range: counted `clamped` per frame, as sent
     map_fields: tuple = ()  # ((SignalMap, its _Field), ...) in `maps` order, for encode
+    # decode: ((index into the unpacked codes, SignalMap, its _Field), ...), the maps a frame gives
+    # values for: all of `maps`, or (`read_first_only`) those whose semantic this message is first for
+    read_fields: tuple = ()
 
 
 class DecodedFrame(NamedTuple):
@@ -365,6 +368,7 @@ class CanProfile:
             layout = _CompiledLayout if compiled and compile_reason(m) is None else _CantoolsLayout
             spec.layout = layout(m, base, [smap.signal for smap in spec.maps])
             spec.map_fields = tuple((smap, spec.fields[smap.signal]) for smap in spec.maps)
+            spec.read_fields = tuple((i, smap, f) for i, (smap, f) in enumerate(spec.map_fields))
         self.compiled = {name: spec.layout.compiled for name, spec in specs.items()}
         self.assembler = n2k.FastPacketAssembler()
         self._received: dict[str, tuple] = {}  # as_received: semantic -> (its first map, that field)
@@ -527,6 +531,16 @@ class CanProfile:
         (`DecodedFrame.fields`, as `decode_fields` gives them) from the same unpacking: a receiver
         that checks a heading's or a course's reference field needs no second decode."""
         self._full_fields = frozenset(m for semantic in semantics for m in self.messages_for(semantic))
+
+    def read_first_only(self) -> None:
+        """From now on a frame gives a value for a semantic signal only if its message is the first
+        the profile maps that signal to (``rpm = [EEC1, EngineRapid]``: shaft speed from EEC1 alone).
+        A receiver that takes each quantity from one source (the autopilot) ignores the copies a
+        profile sends for other devices, such as an engine gateway's 127488 for a chart plotter, and
+        reads what `as_received` gives the in-process loop: the first mapping's resolution."""
+        for spec in self._specs.values():
+            spec.read_fields = tuple((i, smap, f) for i, (smap, f) in enumerate(spec.map_fields)
+                                     if self.signal_maps[smap.semantic][0] is smap)
 
     def messages_for(self, semantic: str) -> list[str]:
         """DBC message names that carry `semantic` in this profile."""
@@ -784,7 +798,8 @@ class CanProfile:
             codes = [raw[smap.signal] for smap, _f in spec.map_fields]
         else:
             codes = spec.layout.unpack(data)
-        for (smap, f), r in zip(spec.map_fields, codes):
+        for i, smap, f in spec.read_fields:
+            r = codes[i]
             if r < f.raw_min or r > f.raw_max:
                 values[smap.semantic] = None
                 continue
