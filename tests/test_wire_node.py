@@ -261,13 +261,15 @@ def test_node_encode_keeps_the_schedule_and_the_rates_are_checked(wire):
     from hil.wire.node import PLANT_SCHEDULED_PGNS, pgn_schedule
 
     node, _other, _peer = wire
-    node.schedule = pgn_schedule(PLANT_SCHEDULED_PGNS, {129026: 4.0}, control_rate_hz=10.0)
+    node.schedule = pgn_schedule(PLANT_SCHEDULED_PGNS, {129026: 4.0, 61444: 5.0}, control_rate_hz=10.0)
     out = []
     for k in range(10):
         node.encode({"cog": 1.0, "sog": 3.0}, out, t=0.1 * k)
         node.encode({"heading": 1.0}, out, t=0.1 * k)
+        node.encode({"rpm": 100.0}, out, t=0.1 * k)  # shaft speed: EEC1 (61444) on the default profile
     pgns = [n2k.parse_id(f.arbitration_id).pgn for f in out]
-    assert pgns.count(129026) == 4 and pgns.count(127250) == 10
+    assert pgns.count(129026) == 4 and pgns.count(127250) == 10 and pgns.count(61444) == 5
+    assert 127488 not in pgns  # the default profile sends shaft speed once: the frame the autopilot reads
     with pytest.raises(UserError, match="129283: not a PGN this program sends"):
         pgn_schedule(PLANT_SCHEDULED_PGNS, {129283: 1.0})
     with pytest.raises(UserError, match="at least the control rate, 10 Hz"):
