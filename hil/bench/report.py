@@ -428,8 +428,8 @@ def states_from_logs(out_dir, info: RunInfo | None = None, can_profile: str | No
 
     A tick is a HIL_STATE_QUATERNION the plant sent (its time_usec is the tick time). Per tick: lat/lon
     from 129025 (north/east from them about the run's origin), heading from 127250, yaw rate from
-    127251, rudder angle from 127245 position, shaft rpm from 127488 (each from its plant device, the
-    compass aside),
+    127251, rudder angle from 127245 position, shaft rpm from the profile's first message for it, as
+    the autopilot reads it (EEC1 on the default profile; each from its plant device, the compass aside),
     rudder order from 127245 angle order and rpm order from TSC1 (from the autopilot's address), XTE
     from NAV_CONTROLLER_OUTPUT and the waypoint from MISSION_CURRENT (the latest at each tick). u and v
     are the latest fix's ground velocity (cm/s, as HIL_STATE_QUATERNION carries it with each tick) in
@@ -480,6 +480,7 @@ def states_from_logs(out_dir, info: RunInfo | None = None, can_profile: str | No
 
     # CAN: the latest value of each signal at each log time (the plant logs at the tick's time)
     profile = CanProfile.load(can_profile or ex.get("can_profile", "default"))
+    profile.read_first_only()  # each quantity from the message the autopilot reads it from
     can_at: dict[int, dict] = {}
     for frame in read_candump(out_dir / "can.log"):
         decoded = profile.decode_frame(frame)
