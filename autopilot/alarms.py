@@ -91,7 +91,10 @@ from __future__ import annotations
 
 import math
 import zlib
+from collections import deque
 from dataclasses import dataclass, fields
+
+import numpy as np
 
 from hil.wire.angles import wrap_pi
 
@@ -108,6 +111,12 @@ _TOLERANCE_S = 1e-9  # ages computed as differences of float times: 14.9 - 9.9 <
 SOLAS_RUDDER_RATE_RADPS = math.radians(65.0 / 28.0)  # SOLAS II-1/29: 35 deg one side to 30 deg the other in 28 s
 TURN_GRACE_S = 300.0  # off_track is not watched in a turn longer than this (module doc)
 _CLEAR = 0.9  # a limit alert is rectified once back inside 90 % of its limit (no chatter on noise)
+# the steering monitor's slow gear (module doc, "The steering monitor")
+GEAR_MARGIN = 0.25       # a learned gear modelled 25 % slower than seen; rated again once seen 25 % faster
+GEAR_RATE_FLOOR = 0.25   # of the rated rate: the slowest a gear is ever modelled (a jam still caught)
+GEAR_RESTORE_S = 1.0     # the slew a learned gear is timed over to see it back at speed
+RUDDER_RESOLUTION_RAD = math.radians(0.1)  # the coarsest rudder feedback the profiles carry (0.1 deg)
+_LEFT_JAM = 0.1          # of the steering limit: the rudder has left where it stood (timed from there)
 
 
 @dataclass(frozen=True)
@@ -140,6 +149,8 @@ COURSE_DIFFERENCE = AlertSpec("course_difference", ALARM, "Course difference: he
                               "Heading along the track again")
 STEERING_FAILURE = AlertSpec("steering_failure", ALARM, "Steering failure: rudder not following",
                              "Rudder follows the order again")
+STEERING_DEGRADED = AlertSpec("steering_degraded", WARNING, "Steering gear slow: watched at its rate",
+                              "Steering gear at its rated rate again")
 PROPULSION_FAILURE = AlertSpec("propulsion_failure", ALARM, "Propulsion failure: rpm not following",
                                "Shaft speed follows the order again")
 LOW_SPEED = AlertSpec("low_speed", WARNING, "Low speed for track control", "Speed enough for track control")
@@ -154,8 +165,9 @@ PLOTTER_LOST = AlertSpec("plotter_lost", WARNING, "Plotter lost: no leg from the
 # raised by the navigation filter (autopilot.navigation.NavigationFilter), run through the Supervisor's states
 GNSS_REJECTED = AlertSpec("gnss_rejected", WARNING, "GNSS jumps rejected: filtered position", "GNSS fixes accepted again")
 ALERTS = {spec.id: spec for spec in (HEADING_LOST, POSITION_LOST, HEADING_MONITOR, OFF_TRACK, OFF_HEADING,
-                                     COURSE_DIFFERENCE, STEERING_FAILURE, PROPULSION_FAILURE, LOW_SPEED, WHEEL_OVER,
-                                     END_OF_TRACK, PLANT_LINK_LOST, BACKUP_NAVIGATOR, PLOTTER_LOST, GNSS_REJECTED)}
+                                     COURSE_DIFFERENCE, STEERING_FAILURE, STEERING_DEGRADED, PROPULSION_FAILURE,
+                                     LOW_SPEED, WHEEL_OVER, END_OF_TRACK, PLANT_LINK_LOST, BACKUP_NAVIGATOR,
+                                     PLOTTER_LOST, GNSS_REJECTED)}
 
 
 def alert_number(alert_id: str) -> int:
@@ -393,6 +405,21 @@ def timed_out(age_s: float, timeout_s: float | None) -> bool:
     return timeout_s is not None and age_s >= timeout_s - _TOLERANCE_S
 
 
+def slew_rate(samples) -> tuple[float, float]:
+    """The least-squares slope (rad/s) of rudder feedback `samples` [(t, angle), ...] (at least three
+    times, not all the same) and its standard error; the scatter about the line is never taken
+    below the feedback's resolution (`RUDDER_RESOLUTION_RAD`: a quantised reading is that
+    uncertain even when it does not scatter)."""
+    t, x = np.asarray(samples, dtype=float).T
+    t = t - t.mean()
+    x = x - x.mean()
+    sxx = float(t @ t)
+    slope = float(t @ x) / sxx
+    resid = x - slope * t
+    sigma = max(math.sqrt(float(resid @ resid) / (len(t) - 2)), RUDDER_RESOLUTION_RAD / math.sqrt(12.0))
+    return slope, sigma / math.sqrt(sxx)
+
+
 class _Delay:
     """A condition that must hold for a delay: `hold(t, cond, delay)` True once it has held `delay`."""
 
@@ -438,6 +465,9 @@ class Supervisor:
         self._track_armed_t: float | None = None  # off_track watched again after a turn (None: armed)
         self.steering_hold_rad: float | None = None  # the order's bound while steering_failure is active
         self._jam_rad: float | None = None  # where the rudder stood when steering_failure was raised
+        self.gear_rate_radps: float | None = None  # a slow gear's rate as seen (None: the rated rate)
+        self._answer: list = []  # (t, rudder) feedback while steering_failure is raised (the rate it answers at)
+        self._slew: deque = deque()  # (t, rudder) feedback of the last GEAR_RESTORE_S while learned slow
 
     @property
     def limits(self) -> AlertLimits:
@@ -637,6 +667,7 @@ class Supervisor:
         t = f.t
         if not f.orders or f.mode == "standby" or f.rudder_order_rad is None:
             self._gear_model = None
+            self._slew.clear()
             self._delays["steering"].hold(t, False, 0.0)
             self._change(STEERING_FAILURE, False, t, "no rudder order: steering monitor idle", events)
             return
@@ -646,6 +677,7 @@ class Supervisor:
         if timed_out(feedback_age, L.rudder_feedback_timeout_s):
             if not self.active[STEERING_FAILURE.id]:
                 self.steering_hold_rad, self._jam_rad = abs(f.rudder_order_rad), None
+                self._answer = []
             self._change(STEERING_FAILURE, True, t,
                          f"no rudder feedback for {feedback_age:.1f} s: rudder order held", events)
             return
@@ -654,26 +686,109 @@ class Supervisor:
             return
         limit = math.radians(L.steering_limit_deg)
         order, rudder = f.rudder_order_rad, f.rudder_rad
+        rated = self.rudder_rate_radps or SOLAS_RUDDER_RATE_RADPS
+        sample = (t if f.rudder_t is None else f.rudder_t, rudder)
         if self._gear_model is None or abs(order - rudder) <= limit:
             self._gear_model = rudder
         else:
-            step = (self.rudder_rate_radps or SOLAS_RUDDER_RATE_RADPS) * dt
+            step = self.model_rate_radps * dt
             self._gear_model += max(-step, min(step, order - self._gear_model))
+            if self.gear_rate_radps is not None and (self._gear_model - rudder) * (order - rudder) < 0:
+                # the rudder between the model and the order: a gear modelled slower than it moves
+                # (the margin) is never a failure for being ahead of its model
+                self._gear_model = rudder
         if self.active[STEERING_FAILURE.id]:
             # raised: rectified once the gear answers again (the rudder has moved half the limit from
             # where it stood towards the order, or stands where it is ordered: a runaway moving away
             # does not answer), the order held meanwhile
             jam = self._jam_rad if self._jam_rad is not None else rudder
-            if abs(order - rudder) < abs(order - jam) - 0.5 * limit or abs(order - rudder) <= 0.5 * limit:
+            if not self._answer or sample[0] > self._answer[-1][0]:
+                self._answer.append(sample)
+            moved = abs(order - rudder) < abs(order - jam) - 0.5 * limit
+            if moved or abs(order - rudder) <= 0.5 * limit:
                 self._delays["steering"].hold(t, False, 0.0)
-                self._gear_model = rudder  # it answers: the rated gear is modelled afresh from here
-                self._change(STEERING_FAILURE, False, t, "rudder follows the order again", events)
+                self._gear_model = rudder  # it answers: the gear is modelled afresh from here
+                seen = self._answer_rate(order, jam, limit) if moved and self._jam_rad is not None else None
+                self._answer = []
+                if seen is None:
+                    self._change(STEERING_FAILURE, False, t, "rudder follows the order again", events)
+                    return
+                slow = seen * (1.0 + GEAR_MARGIN) < rated
+                seen = max(GEAR_RATE_FLOOR * rated, seen)  # noise on a short answer: never absurdly slow
+                self._change(STEERING_FAILURE, False, t,
+                             f"rudder follows the order again; {self._gear_text(seen, rated)}" if slow
+                             else "rudder follows the order again", events)
+                self._learn(t, seen if slow else None, rated, events)
             return
+        if self.gear_rate_radps is not None:
+            self._watch_slew(t, sample, rated, events)
         cond = abs(order - rudder) > limit and abs(self._gear_model - rudder) > limit
         if self._delays["steering"].hold(t, cond, L.steering_delay_s):
             self._jam_rad = rudder
+            self._answer = [sample]
             self.steering_hold_rad = abs(rudder) + limit
             self._change(STEERING_FAILURE, True, t,
                          f"rudder {math.degrees(rudder):.1f} deg, ordered {math.degrees(order):.1f} deg, for "
                          f"{L.steering_delay_s:.0f} s beyond what the gear's rate explains: order held within "
                          f"{math.degrees(self.steering_hold_rad):.1f} deg", events)
+
+    @property
+    def model_rate_radps(self) -> float:
+        """The rate the steering monitor's gear model moves at: the rated rate, or a slow gear's rate
+        as seen less `GEAR_MARGIN`, never under `GEAR_RATE_FLOOR` of the rated (module doc)."""
+        rated = self.rudder_rate_radps or SOLAS_RUDDER_RATE_RADPS
+        if self.gear_rate_radps is None:
+            return rated
+        return max(GEAR_RATE_FLOOR * rated, min(rated, (1.0 - GEAR_MARGIN) * self.gear_rate_radps))
+
+    def _answer_rate(self, order: float, jam: float, limit: float) -> float | None:
+        """The rate the gear answered at (rad/s, towards the order): the slope of the feedback since
+        it last stood within `_LEFT_JAM` of the limit of where it jammed (a gear freed after a jam is
+        timed from when it moved, not from the alarm); None with under three readings to fit."""
+        toward = 1.0 if order >= jam else -1.0
+        band = _LEFT_JAM * limit
+        start = 0
+        for k, (_t, x) in enumerate(self._answer):
+            if toward * (x - jam) <= band:
+                start = k
+        samples = self._answer[start:]
+        if len(samples) < 3 or not samples[-1][0] > samples[0][0]:
+            return None
+        slope, _se = slew_rate(samples)
+        return toward * slope
+
+    @staticmethod
+    def _gear_text(seen: float, rated: float) -> str:
+        return f"gear slow: {math.degrees(seen):.1f} deg/s of {math.degrees(rated):.1f} rated"
+
+    def _learn(self, t: float, seen: float | None, rated: float, events: list) -> None:
+        """The gear's rate from now on (module doc): `seen` (a slow gear's; None: the rated rate),
+        with `steering_degraded` raised while it is slower than rated."""
+        self.gear_rate_radps = seen
+        self._slew.clear()
+        if seen is None:
+            self._change(STEERING_DEGRADED, False, t, "steering gear answers at its rated rate again", events)
+            return
+        self._change(STEERING_DEGRADED, True, t,
+                     lambda: f"{self._gear_text(seen, rated)}: steering failure watched at "
+                     f"{math.degrees(self.model_rate_radps):.1f} deg/s", events)
+
+    def _watch_slew(self, t: float, sample: tuple, rated: float, events: list) -> None:
+        """A gear learned slow seen slewing faster than its rate and the margin over `GEAR_RESTORE_S`
+        (the slope's lower bound, two standard errors: noise alone does not restore it) is rated
+        again (a pump back)."""
+        slew = self._slew
+        if slew and not sample[0] > slew[-1][0]:
+            return
+        slew.append(sample)
+        while slew and sample[0] - slew[0][0] > GEAR_RESTORE_S + _TOLERANCE_S:
+            slew.popleft()
+        if len(slew) < 3 or sample[0] - slew[0][0] < GEAR_RESTORE_S - _TOLERANCE_S:
+            return
+        slope, se = slew_rate(slew)
+        if abs(slope) - 2.0 * se > (1.0 + GEAR_MARGIN) * self.gear_rate_radps:
+            self.gear_rate_radps = None
+            self._slew.clear()
+            self._change(STEERING_DEGRADED, False, t,
+                         f"steering gear slewing at {math.degrees(abs(slope)):.1f} deg/s: watched at its "
+                         f"rated {math.degrees(rated):.1f} deg/s again", events)
