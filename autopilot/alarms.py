@@ -114,7 +114,7 @@ _CLEAR = 0.9  # a limit alert is rectified once back inside 90 % of its limit (n
 # the steering monitor's slow gear (module doc, "The steering monitor")
 GEAR_MARGIN = 0.25       # a learned gear modelled 25 % slower than seen; rated again once seen 25 % faster
 GEAR_RATE_FLOOR = 0.25   # of the rated rate: the slowest a gear is ever modelled (a jam still caught)
-GEAR_RESTORE_S = 1.0     # the slew a learned gear is timed over to see it back at speed
+GEAR_RESTORE_S = 2.0     # the slew a learned gear is timed over to see it back at speed (module doc)
 RUDDER_RESOLUTION_RAD = math.radians(0.1)  # the coarsest rudder feedback the profiles carry (0.1 deg)
 _LEFT_JAM = 0.1          # of the steering limit: the rudder has left where it stood (timed from there)
 
@@ -465,8 +465,9 @@ class Supervisor:
         self._track_armed_t: float | None = None  # off_track watched again after a turn (None: armed)
         self.steering_hold_rad: float | None = None  # the order's bound while steering_failure is active
         self._jam_rad: float | None = None  # where the rudder stood when steering_failure was raised
+        self._gap_rad = 0.0  # how far it was from the order then
         self.gear_rate_radps: float | None = None  # a slow gear's rate as seen (None: the rated rate)
-        self._answer: list = []  # (t, rudder) feedback while steering_failure is raised (the rate it answers at)
+        self._answer: list = []  # (t, rudder) feedback since the rudder lagged, while raised (the rate it answers at)
         self._slew: deque = deque()  # (t, rudder) feedback of the last GEAR_RESTORE_S while learned slow
 
     @property
@@ -702,13 +703,15 @@ class Supervisor:
             # where it stood towards the order, or stands where it is ordered: a runaway moving away
             # does not answer), the order held meanwhile
             jam = self._jam_rad if self._jam_rad is not None else rudder
-            if not self._answer or sample[0] > self._answer[-1][0]:
-                self._answer.append(sample)
+            self._keep(sample)
             moved = abs(order - rudder) < abs(order - jam) - 0.5 * limit
             if moved or abs(order - rudder) <= 0.5 * limit:
                 self._delays["steering"].hold(t, False, 0.0)
                 self._gear_model = rudder  # it answers: the gear is modelled afresh from here
-                seen = self._answer_rate(order, jam, limit) if moved and self._jam_rad is not None else None
+                # a rate is learned only from a gear that closed on its order: a feedback that moves
+                # with the order, as far from it as before (a bias), says nothing of the gear's rate
+                closed = moved and self._jam_rad is not None and abs(order - rudder) < self._gap_rad - 0.5 * limit
+                seen = self._answer_rate(order, limit) if closed else None
                 self._answer = []
                 if seen is None:
                     self._change(STEERING_FAILURE, False, t, "rudder follows the order again", events)
@@ -723,9 +726,12 @@ class Supervisor:
         if self.gear_rate_radps is not None:
             self._watch_slew(t, sample, rated, events)
         cond = abs(order - rudder) > limit and abs(self._gear_model - rudder) > limit
+        if cond:
+            self._keep(sample)
+        else:
+            self._answer = []
         if self._delays["steering"].hold(t, cond, L.steering_delay_s):
-            self._jam_rad = rudder
-            self._answer = [sample]
+            self._jam_rad, self._gap_rad = rudder, abs(order - rudder)
             self.steering_hold_rad = abs(rudder) + limit
             self._change(STEERING_FAILURE, True, t,
                          f"rudder {math.degrees(rudder):.1f} deg, ordered {math.degrees(order):.1f} deg, for "
@@ -741,15 +747,22 @@ class Supervisor:
             return rated
         return max(GEAR_RATE_FLOOR * rated, min(rated, (1.0 - GEAR_MARGIN) * self.gear_rate_radps))
 
-    def _answer_rate(self, order: float, jam: float, limit: float) -> float | None:
-        """The rate the gear answered at (rad/s, towards the order): the slope of the feedback since
-        it last stood within `_LEFT_JAM` of the limit of where it jammed (a gear freed after a jam is
-        timed from when it moved, not from the alarm); None with under three readings to fit."""
-        toward = 1.0 if order >= jam else -1.0
+    def _keep(self, sample: tuple) -> None:
+        """A rudder reading for `_answer_rate` (a reading repeated with its time is one reading)."""
+        if not self._answer or sample[0] > self._answer[-1][0]:
+            self._answer.append(sample)
+
+    def _answer_rate(self, order: float, limit: float) -> float | None:
+        """The rate the gear answered at (rad/s, towards the order): the slope of the feedback kept
+        since it lagged (the delay, then raised), from the last reading within `_LEFT_JAM` of the limit
+        of where it stood then: a slow gear is timed over the whole lag (seconds: noise averages
+        out), a gear freed after a jam from when it moved again; None with under three readings."""
+        first = self._answer[0][1]
+        toward = 1.0 if order >= first else -1.0
         band = _LEFT_JAM * limit
         start = 0
         for k, (_t, x) in enumerate(self._answer):
-            if toward * (x - jam) <= band:
+            if toward * (x - first) <= band:
                 start = k
         samples = self._answer[start:]
         if len(samples) < 3 or not samples[-1][0] > samples[0][0]:
@@ -775,8 +788,8 @@ class Supervisor:
 
     def _watch_slew(self, t: float, sample: tuple, rated: float, events: list) -> None:
         """A gear learned slow seen slewing faster than its rate and the margin over `GEAR_RESTORE_S`
-        (the slope's lower bound, two standard errors: noise alone does not restore it) is rated
-        again (a pump back)."""
+        is rated again (a pump back): the slope less three standard errors, so that noise alone
+        (checked every tick, a scatter estimated from some twenty readings) does not restore it."""
         slew = self._slew
         if slew and not sample[0] > slew[-1][0]:
             return
@@ -786,7 +799,7 @@ class Supervisor:
         if len(slew) < 3 or sample[0] - slew[0][0] < GEAR_RESTORE_S - _TOLERANCE_S:
             return
         slope, se = slew_rate(slew)
-        if abs(slope) - 2.0 * se > (1.0 + GEAR_MARGIN) * self.gear_rate_radps:
+        if abs(slope) - 3.0 * se > (1.0 + GEAR_MARGIN) * self.gear_rate_radps:
             self.gear_rate_radps = None
             self._slew.clear()
             self._change(STEERING_DEGRADED, False, t,
