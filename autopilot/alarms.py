@@ -17,6 +17,7 @@ Alerts (`ALERTS`; limits in `AlertLimits`, autopilot parameters `ALRT_*`, docs/f
 | off_heading | alarm | engaged: heading away from the heading ordered beyond the limit for the delay |
 | course_difference | alarm | TRACK/NAV: heading away from the track course beyond the limit for the delay |
 | steering_failure | alarm | the rudder does not follow the order further than the gear's rate explains, or its feedback is lost |
+| steering_degraded | warning | the gear answers, but slower than rated: watched at the rate it has (the steering monitor) |
 | propulsion_failure | alarm | shaft speed away from the rpm order beyond the limit for the delay, or its feedback lost |
 | low_speed | warning | TRACK/NAV: speed over ground under `low_speed_mps` for the delay |
 | wheel_over | warning | the early course-change indication before a wheel-over (guidance) |
@@ -53,9 +54,9 @@ Fall-backs:
   the alarm plus `steering_limit_deg`, either side (`Supervisor.steering_hold_rad`; with the feedback
   lost, within the order at the alarm). The alarm is rectified when the gear answers again: the
   rudder has moved half the limit from where it stood towards the order (a runaway moving away does
-  not answer), or stands within half the limit of the order; the rated gear is modelled afresh from
-  there;
-  the order is free again from then on.
+  not answer), or stands within half the limit of the order; the gear is modelled afresh from
+  there (at the rate it answered at, when slow: the steering monitor below); the order is free again
+  from then on.
 - plotter lost: a chart plotter has given a leg (`autopilot.plotter`), and its last leg message is
   older than `plotter_timeout_s` (default 5 s; OpenCPN sends its route sentences about once a
   second): alert `plotter_lost` (a warning). The pilot goes on steering the last leg meanwhile; past
@@ -80,6 +81,26 @@ the alarm needs the order and the feedback apart by more than the limit while th
 more than the limit from where the rated gear would have brought it, for `steering_delay_s`. A gear
 slewing at its rate towards a large order is never a failure; a jammed, slow, silent or runaway gear
 is. Rudder feedback older than `rudder_feedback_timeout_s` (after it has been seen) is a failure too.
+
+A slow gear (a pump lost: it answers, at half the rated rate) is raised once, then learned. When
+`steering_failure` is rectified because the gear answered and closed on its order, the rate it moved
+at is the least-squares slope (`slew_rate`) of the feedback kept since the rudder first lagged (the
+delay and the raised time), from the last reading within a tenth of the limit of where it stood
+then: a slow gear is timed over seconds of its slew, so noise averages out, and a gear freed after a
+jam from when it moved again. A gear slower than rated by more than `GEAR_MARGIN` (seen x 1.25 under
+rated) is kept as `gear_rate_radps`; the model then moves at it less the margin (x 0.75), never
+under `GEAR_RATE_FLOOR` (a quarter) of rated nor over rated (`model_rate_radps`), and a rudder
+between the model and the order takes the model with it (a gear ahead of its model is no failure).
+So the slow gear is no longer raised, while a jam is, once the learned model has left the rudder by
+the limit, after the delay (a floor keeps that within limit / (floor x rated) + delay: 8.6 s + 5 s at
+2.32 deg/s). `steering_degraded` (a warning: no repeat, no back-up navigator) stays active while the
+rate is learned; both details name it ("gear slow: 1.2 deg/s of 2.3 rated"). A gear seen slewing
+faster than the learned rate x (1 + `GEAR_MARGIN`) over `GEAR_RESTORE_S` (2 s; the slope less three
+standard errors, so that noise alone, checked every tick, does not) is rated again and the warning
+rectified (a pump back); so is one that answers a later alarm at its rated rate. A feedback that
+moves with the order as far from it as before (a bias) closes on nothing and teaches no rate. The
+slope's scatter is never taken below the feedback's resolution (`RUDDER_RESOLUTION_RAD`, 0.1 deg:
+the coarsest profile's). On a healthy gear nothing of this runs: the model is the rated one.
 
 A timeout or limit of None (0 in the parameters and the file) means never. "Older than" is inclusive:
 a heading exactly `heading_timeout_s` old is lost (with a nanosecond tolerance, so 14.9 - 9.9 counts

@@ -134,7 +134,7 @@ N2K_STATE_OF = {ACTIVE_UNACKNOWLEDGED: (na.STATE_ACTIVE, 1), ACTIVE_ACKNOWLEDGED
                 ACTIVE: (na.STATE_ACTIVE, 1)}
 N2K_ALERT_SYSTEM = 1  # the track control system
 TECHNICAL_ALERTS = frozenset(("heading_lost", "position_lost", "heading_monitor", "steering_failure",
-                              "propulsion_failure", "plant_link_lost", "gnss_rejected"))
+                              "steering_degraded", "propulsion_failure", "plant_link_lost", "gnss_rejected"))
 
 
 @dataclass
