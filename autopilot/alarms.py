@@ -749,7 +749,7 @@ class Supervisor:
         cond = abs(order - rudder) > limit and abs(self._gear_model - rudder) > limit
         if cond:
             self._keep(sample)
-        else:
+        elif self._answer:
             self._answer = []
         if self._delays["steering"].hold(t, cond, L.steering_delay_s):
             self._jam_rad, self._gap_rad = rudder, abs(order - rudder)
