@@ -33,6 +33,13 @@ before it, default 2 ms), the service runs the tick's code once on the last tick
 effect: the heading frames decoded again, the control step on a copy of the autopilot (made in the
 idle time after the answer), the orders encoded and packed (`rehearse`). Nothing is sent, no counter
 or state of the real autopilot changes. ``--no-rehearse`` turns it off (the benchmark compares).
+The next heading is due a control period after the last one's arrival on the sensor's grid: the
+kernel's receive stamp of the frame (or MAVLink datagram), through `hil.wire.realtime.next_reading_due`,
+not the moment this process got to it, which on a virtual machine can be milliseconds later.
+The sleep before it ends earlier by how late the last wake-ups came (`next_wake_margin`: on a busy
+host a virtual CPU's timer can fire milliseconds late for seconds at a time), and the rest is polled.
+``rehearsals`` in the stats counts the rehearsals run, ``rehearsals_missed`` the ticks whose reading
+came before the rehearsal's moment (a busy or slow machine).
 
 Fixed output instant (realtime): each tick's orders leave ``--output-phase-ms`` (default 0.8 ms, at
 most a quarter of the wall control period) after the heading that started the tick came in, not as
@@ -100,7 +107,8 @@ from dataclasses import dataclass, field
 
 from hil.wire.angles import wrap_2pi, wrap_pi
 from hil.wire.clock import make_clock
-from hil.wire.realtime import IdleCollector
+from hil.wire.realtime import (IdleCollector, kernel_receive_wall, next_reading_due, next_wake_margin,
+                                realtime_to_wall)
 from hil.wire.codecs import mavlink as mav
 from hil.wire.codecs import n2k_alerts as na
 from hil.wire.codecs import nmea2000 as n2k
@@ -223,6 +231,11 @@ class AutopilotService:
         self.tick_s: list[float] = []   # realtime: control step + sending, wall seconds per tick
         self.ready_s: list[float] = []  # realtime: heading in -> orders ready to leave, wall seconds per tick
         self._last_tick_wall: float | None = None
+        # realtime: when the reading that starts the tick arrived (the kernel's stamp on the
+        # perf_counter clock; None: unknown), and when the next one is due (`next_reading_due`)
+        self._arrival: float | None = None
+        self._next_due: float | None = None
+        self._wake_margin = 0.0  # realtime: how much earlier a sleep before the next heading ends
         self._supervised_after: float | None = None  # realtime: the tick (wall start) a heading gap was stepped after
         self._supervise_at_s = 0.0  # realtime: the silence (simulated s) the core is stepped at next
         self._output_at: float | None = None  # realtime: the wall instant this tick's orders leave
@@ -846,6 +859,7 @@ class AutopilotService:
             if nmea:
                 self.heading = v["heading"]
                 if not self.clock.lockstep:
+                    self._arrival = realtime_to_wall(frame.timestamp) if frame.timestamp else None
                     self.tick(self._nmea_tick_usec())
 
     def _screen(self, decoded) -> dict:
@@ -899,6 +913,7 @@ class AutopilotService:
         if self.clock.lockstep:
             self.markers.append(int(msg.time_usec))
         elif use:
+            self._arrival = kernel_receive_wall(self.mav.conn.port) if self.node.mav_buffer_was_empty else None
             self.tick(int(msg.time_usec))
 
     def drain(self, timeout: float | None) -> bool:
@@ -917,6 +932,9 @@ class AutopilotService:
         if self.last_tick_t is not None and not self.clock.lockstep and t - self.last_tick_t < 0.5 * self.period:
             self.stats["ticks_skipped_early"] += 1
             return
+        if self._shadow is not None:  # the reading came before the rehearsal's moment (module doc)
+            self.stats["rehearsals_missed"] += 1
+            self._shadow = None
         self.poll_plotter(t)
         if self.lat is None or self.heading is None:
             self.stats["ticks_without_data"] += 1
@@ -944,6 +962,10 @@ class AutopilotService:
         if not self.clock.lockstep:
             self.tick_s.append(time.perf_counter() - w0)
             self._last_tick_wall = w0
+            arrival, self._arrival = self._arrival, None
+            if arrival is None or not w0 - self.period / self.clock.speed <= arrival <= w0:
+                arrival = w0  # no kernel stamp that fits: the tick's start
+            self._next_due = next_reading_due(self._next_due, arrival, self.period / self.clock.speed)
             self._last_meas = meas
         self.last_setpoints = sp
         self.last_tick_t = t
@@ -1014,17 +1036,22 @@ class AutopilotService:
                     collected_after = self._last_tick_wall
                 if spin > 0 and self._last_tick_wall is not None:
                     # realtime: the next heading is due one period after the last; sleep until just
-                    # before it, then poll without sleeping (an idle virtual CPU wakes slowly)
+                    # before it (earlier by how late wake-ups have come lately), then poll without
+                    # sleeping (an idle virtual CPU wakes slowly)
                     now = time.perf_counter()
-                    due = self._last_tick_wall + period_wall
+                    due = self._next_due
                     lead = spin
                     if self._shadow is not None:
                         if now >= due - self.opt.rehearse_s:
                             self.rehearse()
                             continue
                         lead = max(spin, self.opt.rehearse_s)
-                    if now < due - lead:
-                        self.drain(min(1.0, due - lead - now))
+                    wake_at = due - lead - self._wake_margin  # a late wake-up must not miss the moment
+                    if now < wake_at:
+                        self.drain(min(1.0, wake_at - now))
+                        late = time.perf_counter() - wake_at
+                        self._wake_margin = next_wake_margin(self._wake_margin, late if late >= 0 else None,
+                                                             0.25 * period_wall)
                         continue
                     if now < due + spin:
                         self.drain(0.0)

@@ -11,7 +11,7 @@ import time
 import pytest
 
 from hil.wire.clock import LockstepClock, PacedClock, make_clock, wait_readable
-from hil.wire.realtime import kernel_receive_wall, realtime_to_wall
+from hil.wire.realtime import kernel_receive_wall, next_reading_due, next_wake_margin, realtime_to_wall
 from hil.wire.timing import percentile, timing_summary
 
 pytestmark = pytest.mark.serial  # realtime timing / wall-clock work counts: run alone (make test)
@@ -174,6 +174,37 @@ def test_kernel_receive_stamp_is_the_arrival_not_the_read():
     finally:
         rx.close()
         tx.close()
+
+
+def test_the_next_reading_is_due_on_the_sensor_s_grid_whatever_came_late():
+    period = 0.1
+    due = next_reading_due(None, 10.0003, period)  # the first reading: its arrival + a period
+    assert due == pytest.approx(10.1003)
+    # readings 0.3 ms after their grid point, then one 4 ms late (a late wake-up, a late datagram):
+    # the late one moves the estimate a tenth of the way only, so the next window stays on the grid
+    due = next_reading_due(due, 10.1043, period)
+    assert due == pytest.approx(10.2003 + 0.1 * 0.004)
+    # an early one moves it at once
+    assert next_reading_due(10.3, 10.2995, period) == pytest.approx(10.3995)
+    # readings that never came (an outage of 5 s) count whole periods: 3 ms late on the grid, not 5 s
+    assert next_reading_due(10.3, 15.3033, period) == pytest.approx(15.4 + 0.1 * 0.0033)
+    # a grid that really moved (the sensor restarted 30 ms later) is followed within a few dozen periods
+    due, t = 10.0, 10.03
+    for _ in range(40):
+        due = next_reading_due(due, t, period)
+        t += period
+    assert abs(due - t) < 0.001
+
+
+def test_the_wake_margin_jumps_to_a_late_wake_up_and_shrinks_again():
+    margin = next_wake_margin(0.0, 0.004, cap=0.025)  # a timer that fired 4 ms late
+    assert margin == pytest.approx(0.004)
+    assert next_wake_margin(margin, 0.001, cap=0.025) == pytest.approx(0.004 * 0.95)  # prompt again: shrinks
+    assert next_wake_margin(margin, None, cap=0.025) == pytest.approx(0.004 * 0.95)  # woken early: no news
+    assert next_wake_margin(margin, 0.5, cap=0.025) == 0.025  # never more than the cap (polled, not slept)
+    for _ in range(100):
+        margin = next_wake_margin(margin, 0.0, cap=0.025)
+    assert margin < 0.0001
 
 
 def test_realtime_to_wall_maps_time_time_onto_perf_counter():

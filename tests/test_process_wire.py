@@ -250,10 +250,16 @@ def test_realtime_smoke_orders_flow_and_states_advance(tmp_path):
         assert on_disk["host_steal_ms"] == metrics["host_steal_ms"]
     for key in ("latency_p50_ms", "latency_p99_ms", "jitter_p50_ms", "jitter_p99_ms"):
         assert metrics[key] is not None and metrics[key] >= 0
-    # both programs rehearsed (cache warming) before most ticks, without a word on stderr
-    for name in ("plant_stats.json", "autopilot_stats.json"):
-        stats = json.loads((tmp_path / "rt" / name).read_text())
-        assert stats.get("rehearsals", 0) >= 25, (name, stats.get("rehearsals"))
+    # both programs rehearsed (cache warming), without a word on stderr: the plant (on its own
+    # clock) before most ticks; the autopilot before each tick whose heading did not come first, and
+    # every tick after the first with data is one or the other (how many are missed is the
+    # machine's: a busy host's steal time delays the wake-ups, docs/bench.md)
+    plant_stats = json.loads((tmp_path / "rt" / "plant_stats.json").read_text())
+    assert plant_stats.get("rehearsals", 0) >= 25, plant_stats.get("rehearsals")
+    pilot_stats = json.loads((tmp_path / "rt" / "autopilot_stats.json").read_text())
+    with_data = pilot_stats["ticks"] - pilot_stats.get("ticks_without_data", 0)
+    assert pilot_stats.get("rehearsals", 0) >= 1
+    assert with_data - 3 <= pilot_stats["rehearsals"] + pilot_stats.get("rehearsals_missed", 0) <= with_data - 1
     for name in ("plant-emulator.stderr", "autopilot.stderr"):
         err = (tmp_path / "rt" / name).read_text()
         assert "rehearsal switched off" not in err

@@ -1,11 +1,13 @@
 """What a realtime loop asks of the OS, and what the OS can tell it: SCHED_FIFO
 (`set_realtime_priority`), the CPU wake-up latency limit (`CpuWakeupLatency`, PM QoS: idle CPUs poll
 instead of sleeping), the CPU time a hypervisor took (`steal_seconds`), the kernel's receive stamp of a
-datagram (`kernel_receive_wall`, `realtime_to_wall`) and the garbage collector moved off the critical
-path (`IdleCollector`). Both programs use these in realtime and accelerated modes; lockstep needs none."""
+datagram (`kernel_receive_wall`, `realtime_to_wall`), when a periodic sensor's next reading is due
+(`next_reading_due`), how early to end a sleep before it (`next_wake_margin`) and the garbage collector moved off the critical path (`IdleCollector`). Both
+programs use these in realtime and accelerated modes; lockstep needs none."""
 
 from __future__ import annotations
 
+import math
 import struct
 import time
 
@@ -29,6 +31,40 @@ def kernel_receive_wall(sock) -> float | None:
         return None
     sec, nsec = struct.unpack("qq", raw)
     return realtime_to_wall(sec + nsec * 1e-9)
+
+
+LATE_ARRIVAL_WEIGHT = 0.1  # how far one late reading moves the estimate of a sensor's grid
+
+
+def next_reading_due(predicted: float | None, arrival: float, period: float) -> float:
+    """When the next reading of a periodic sensor is due (wall seconds), from when this one arrived
+    and when it was predicted to (None: no prediction yet). The sensor sends on a grid of its own; a
+    reading arrives on it or later, never earlier (on a virtual machine a loopback datagram can reach
+    the socket milliseconds late, and a process woken by it starts later still). So a reading earlier
+    than predicted moves the estimate at once, and a later one only a tenth of the way
+    (`LATE_ARRIVAL_WEIGHT`): enough to follow a grid that really moved within a few dozen periods.
+    Readings that did not come (an outage, a skipped tick) count whole periods: the prediction moves
+    on by them first. Timing the next reading from the last one's arrival alone would, after one late
+    arrival, put the moment before the next reading (the autopilot's rehearsal) after it."""
+    if predicted is None or arrival <= predicted:
+        return arrival + period
+    predicted += math.floor((arrival - predicted) / period) * period  # the grid point at or before it
+    return predicted + LATE_ARRIVAL_WEIGHT * (arrival - predicted) + period
+
+
+WAKE_MARGIN_DECAY = 0.95  # per sleep: how fast the margin shrinks again once wake-ups are prompt
+
+
+def next_wake_margin(margin: float, late: float | None, cap: float) -> float:
+    """How much earlier than its target a timed sleep should end (seconds), from the margin so far
+    and how late the last sleep ended past its own target (None: it ended early, woken by other
+    traffic, which says nothing). A virtual CPU can wake a timer milliseconds late for seconds at a
+    time while the host is busy, then promptly again: the margin jumps to the last lateness and
+    shrinks by `WAKE_MARGIN_DECAY` a sleep, at most `cap` (the time polled instead of slept)."""
+    margin *= WAKE_MARGIN_DECAY
+    if late is not None and late > margin:
+        margin = late
+    return min(margin, cap)
 
 
 def realtime_to_wall(stamp: float) -> float:
