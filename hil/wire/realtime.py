@@ -2,8 +2,9 @@
 (`set_realtime_priority`), the CPU wake-up latency limit (`CpuWakeupLatency`, PM QoS: idle CPUs poll
 instead of sleeping), the CPU time a hypervisor took (`steal_seconds`), the kernel's receive stamp of a
 datagram (`kernel_receive_wall`, `realtime_to_wall`), when a periodic sensor's next reading is due
-(`next_reading_due`), how early to end a sleep before it (`next_wake_margin`) and the garbage collector moved off the critical path (`IdleCollector`). Both
-programs use these in realtime and accelerated modes; lockstep needs none."""
+(`next_reading_due`), how early to end a sleep before it (`next_wake_margin`) and the garbage
+collector moved off the critical path (`IdleCollector`). Both programs use these in realtime and
+accelerated modes; lockstep needs none."""
 
 from __future__ import annotations
 
