@@ -231,10 +231,7 @@ class AutopilotService:
         self.tick_s: list[float] = []   # realtime: control step + sending, wall seconds per tick
         self.ready_s: list[float] = []  # realtime: heading in -> orders ready to leave, wall seconds per tick
         self._last_tick_wall: float | None = None
-        # realtime: when the reading that starts the tick arrived (the kernel's stamp on the
-        # perf_counter clock; None: unknown), and when the next one is due (`next_reading_due`)
-        self._arrival: float | None = None
-        self._next_due: float | None = None
+        self._next_due: float | None = None  # realtime: when the next heading is due (`next_reading_due`)
         self._wake_margin = 0.0  # realtime: how much earlier a sleep before the next heading ends
         self._supervised_after: float | None = None  # realtime: the tick (wall start) a heading gap was stepped after
         self._supervise_at_s = 0.0  # realtime: the silence (simulated s) the core is stepped at next
@@ -859,8 +856,7 @@ class AutopilotService:
             if nmea:
                 self.heading = v["heading"]
                 if not self.clock.lockstep:
-                    self._arrival = realtime_to_wall(frame.timestamp) if frame.timestamp else None
-                    self.tick(self._nmea_tick_usec())
+                    self.tick(self._nmea_tick_usec(), realtime_to_wall(frame.timestamp) if frame.timestamp else None)
 
     def _screen(self, decoded) -> dict:
         """What the configured sources let through of one frame (`autopilot.sources`): the refused
@@ -913,8 +909,8 @@ class AutopilotService:
         if self.clock.lockstep:
             self.markers.append(int(msg.time_usec))
         elif use:
-            self._arrival = kernel_receive_wall(self.mav.conn.port) if self.node.mav_buffer_was_empty else None
-            self.tick(int(msg.time_usec))
+            self.tick(int(msg.time_usec),
+                      kernel_receive_wall(self.mav.conn.port) if self.node.mav_buffer_was_empty else None)
 
     def drain(self, timeout: float | None) -> bool:
         """Handle everything waiting (`hil.wire.node.WireNode.drain`); in lockstep each round ends with
@@ -927,7 +923,9 @@ class AutopilotService:
         while self.markers and self.headings_seen > self.ticks:
             self.tick(self.markers.popleft())
 
-    def tick(self, t_usec: int) -> None:
+    def tick(self, t_usec: int, arrival: float | None = None) -> None:
+        """One control tick at `t_usec`; realtime: `arrival` is when the reading that started it came
+        in (the kernel's stamp on the perf_counter clock; None: unknown), for `next_reading_due`."""
         t = t_usec * 1e-6
         if self.last_tick_t is not None and not self.clock.lockstep and t - self.last_tick_t < 0.5 * self.period:
             self.stats["ticks_skipped_early"] += 1
@@ -962,10 +960,10 @@ class AutopilotService:
         if not self.clock.lockstep:
             self.tick_s.append(time.perf_counter() - w0)
             self._last_tick_wall = w0
-            arrival, self._arrival = self._arrival, None
-            if arrival is None or not w0 - self.period / self.clock.speed <= arrival <= w0:
+            period_wall = self.period / self.clock.speed
+            if arrival is None or not w0 - period_wall <= arrival <= w0:
                 arrival = w0  # no kernel stamp that fits: the tick's start
-            self._next_due = next_reading_due(self._next_due, arrival, self.period / self.clock.speed)
+            self._next_due = next_reading_due(self._next_due, arrival, period_wall)
             self._last_meas = meas
         self.last_setpoints = sp
         self.last_tick_t = t
